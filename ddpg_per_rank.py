@@ -1,0 +1,488 @@
+# PER-BEGIN: the docstring names the variant and its choices
+"""DDPG with rank-based prioritized experience replay: the method of Hou et al., "Improving DDPG
+via Prioritized Experience Replay" (2017), with the rank-based PER of Schaul et al. (2016).
+
+Run:   python ddpg_per_rank.py --env-id Hopper-v5 --seed 1
+Diff:  diff ddpg_uniform.py ddpg_per_rank.py  shows everything prioritized replay changes.
+
+Rank-based replay: transition i is replayed with probability P(i) = rank(i)^-alpha / sum_k k^-alpha,
+where rank 1 is the largest |TD error| among the stored transitions (alpha = 0.7, Algorithm 1).
+Its squared TD error is weighted by w_i = (N P(i))^-beta / max_j w_j, with the maximum taken over
+the minibatch, and beta annealed linearly from 0.5 to 1 over training. New transitions enter with
+the largest priority seen so far, so each is replayed soon. The ranks are exact at every step
+(sumtree.RankedPriorities), unlike the heap the paper reads as if it were sorted.
+
+Choices shared by the three scripts (the README explains each one):
+- Networks, learning rates, L2, gamma, tau, batch 32 and buffer 1e4 follow the paper (Sec. 3.1).
+  The paper mentions batch normalisation; like the authors' code we use none.
+- Critic L2: the authors' code adds 0.01 * sum(theta^2) to the critic's loss. We get the same
+  gradient from Adam's weight_decay = 2 * 0.01 (Adam's decay is added to the gradient).
+- The authors' code uses one learning rate of 1e-4 and clips gradient norms at 5; we follow the
+  paper (actor 1e-4, critic 1e-3) and do not clip.
+- Learning starts after 640 transitions, as in the authors' code (Algorithm 1 waits for a full
+  buffer); the policy plus noise acts from the first step, there is no random warm-up.
+- Ornstein-Uhlenbeck noise with theta 0.15, sigma 0.2 and dt = 1 (one environment step), in units
+  of half the action range, reset at the start of every episode (Algorithm 1, line 6).
+- Gymnasium semantics: a terminal state does not bootstrap; a time-limit truncation does, from the
+  true final observation. The authors' code treats truncation as terminal.
+"""
+# PER-END
+
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from tqdm import tqdm
+
+# PER-BEGIN: the priority structure, the one module the scripts share
+from sumtree import RankedPriorities
+# PER-END
+
+
+def arg(default, help):
+    """A hyperparameter: its default and its line in --help."""
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass
+class Args:
+    env_id: str = arg("Hopper-v5", "Gymnasium id of the environment (a Box action space)")
+    seed: int = arg(1, "seed of the environment, networks, noise and replay sampler")
+    total_timesteps: int = arg(1_000_000, "environment steps to train for")
+    learning_starts: int = arg(640, "transitions stored before the first update (authors' code)")
+    buffer_size: int = arg(10_000, "replay buffer capacity (paper: 1e4)")
+    batch_size: int = arg(32, "minibatch size")
+    gamma: float = arg(0.99, "discount factor")
+    tau: float = arg(0.01, "soft target update rate (the paper's eta)")
+    actor_lr: float = arg(1e-4, "Adam learning rate of the actor")
+    critic_lr: float = arg(1e-3, "Adam learning rate of the critic")
+    critic_l2: float = arg(0.01, "L2 penalty: critic_l2 * sum of squared critic parameters")
+    ou_theta: float = arg(0.15, "mean reversion of the Ornstein-Uhlenbeck noise")
+    ou_sigma: float = arg(0.2, "scale of the Ornstein-Uhlenbeck noise (half action ranges)")
+    eval_every: int = arg(10_000, "environment steps between evaluations")
+    eval_episodes: int = arg(10, "episodes of the noise-free policy per evaluation")
+    capture_video: bool = arg(False, "record the first episode of every evaluation")
+    save_model: bool = arg(False, "save the actor and critic to model.pt at the end")
+    cuda: bool = arg(False, "train on the GPU if one is available")
+    torch_deterministic: bool = arg(True, "ask torch for deterministic algorithms")
+    threads: int = arg(1, "torch CPU threads (see the README's speed section)")
+    runs_dir: str = arg("runs", "folder that receives the run folder")
+    # PER-BEGIN: the prioritization hyperparameters (paper, Algorithm 1)
+    alpha: float = arg(0.7, "priority exponent: P(i) ~ rank(i)^-alpha; 0 is uniform")
+    beta0: float = arg(0.5, "initial importance-sampling exponent, annealed linearly to 1")
+    # PER-END
+
+
+def bad_input(message):
+    """One line on stderr and exit code 2, the convention of argparse."""
+    print(f"{os.path.basename(sys.argv[0])}: error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    def error(self, message):  # argparse would print the whole usage first
+        bad_input(message)
+
+
+def parse_args(argv=None) -> Args:
+    parser = ArgumentParser(
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type is bool:
+            action = argparse.BooleanOptionalAction
+            parser.add_argument(flag, action=action, default=f.default, help=f.metadata["help"])
+        else:
+            parser.add_argument(flag, type=f.type, default=f.default, help=f.metadata["help"])
+    args = Args(**vars(parser.parse_args(argv)))
+    checks = [
+        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
+        (args.batch_size >= 1, "--batch-size must be >= 1"),
+        (args.buffer_size >= args.batch_size, "--buffer-size must be >= --batch-size"),
+        (args.learning_starts >= args.batch_size, "--learning-starts must be >= --batch-size"),
+        (0 <= args.gamma <= 1, "--gamma must lie in [0, 1]"),
+        (0 < args.tau <= 1, "--tau must lie in (0, 1]"),
+        (args.actor_lr > 0 and args.critic_lr > 0, "learning rates must be > 0"),
+        (args.critic_l2 >= 0, "--critic-l2 must be >= 0"),
+        (0 < args.ou_theta <= 1 and args.ou_sigma >= 0, "--ou-theta in (0, 1], --ou-sigma >= 0"),
+        (args.eval_every >= 1 and args.eval_episodes >= 1, "evaluation settings must be >= 1"),
+        (args.threads >= 1, "--threads must be >= 1"),
+        # PER-BEGIN: the ranges of the prioritization hyperparameters
+        (0 <= args.alpha < float("inf"), "--alpha must be >= 0"),
+        (0 <= args.beta0 <= 1, "--beta0 must lie in [0, 1]"),
+        # PER-END
+    ]
+    for ok, message in checks:
+        if not ok:  # also false for NaN
+            bad_input(message)
+    return args
+
+
+def make_env(env_id, seed, video_folder=None):
+    env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
+    if video_folder:
+        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda _: True)
+    env.action_space.seed(seed)
+    return env
+
+
+def check_env(env_id):
+    """Exit with one line if DDPG cannot run on env_id: before any output is written."""
+    try:
+        env = gym.make(env_id)
+    except (gym.error.Error, ImportError) as error:
+        bad_input(f"--env-id {env_id}: {str(error).splitlines()[0]}")
+    action_space, observation_space = env.action_space, env.observation_space
+    env.close()
+    if not isinstance(action_space, gym.spaces.Box) or len(action_space.shape) != 1:
+        bad_input(f"--env-id {env_id}: DDPG needs a 1-D Box action space, got {action_space}")
+    if not np.all(np.isfinite(action_space.low) & np.isfinite(action_space.high)):
+        bad_input(f"--env-id {env_id}: the action space must be bounded, got {action_space}")
+    if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
+        bad_input(f"--env-id {env_id}: needs a 1-D Box observation space")
+
+
+class OUNoise:
+    """Ornstein-Uhlenbeck process x <- x - theta x dt + sigma sqrt(dt) N(0, 1), with dt = 1.
+
+    Its steps are correlated (lag-1 autocorrelation 1 - theta), which explores better than
+    independent noise in physical control. Stationary variance: sigma^2 / (theta (2 - theta)).
+    """
+
+    def __init__(self, size, theta=0.15, sigma=0.2, rng=None):
+        self.size, self.theta, self.sigma = size, theta, sigma
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self.reset()
+
+    def reset(self):
+        self.state = np.zeros(self.size)
+
+    def sample(self):
+        self.state = (
+            self.state - self.theta * self.state + self.sigma * self.rng.normal(size=self.size)
+        )
+        return self.state
+
+
+def init_uniform_(layer, bound):
+    nn.init.uniform_(layer.weight, -bound, bound)
+    nn.init.uniform_(layer.bias, -bound, bound)
+
+
+def init_hidden_(layer):
+    """U(+-1/sqrt(fan_in)) for hidden layers, as in Lillicrap et al. (2016)."""
+    init_uniform_(layer, 1 / np.sqrt(layer.weight.shape[1]))
+
+
+class Actor(nn.Module):
+    def __init__(self, obs_dim, action_low, action_high):
+        super().__init__()
+        action_low = torch.as_tensor(action_low, dtype=torch.float32)
+        action_high = torch.as_tensor(action_high, dtype=torch.float32)
+        self.fc1 = nn.Linear(obs_dim, 400)
+        self.fc2 = nn.Linear(400, 300)
+        self.fc_mu = nn.Linear(300, action_low.numel())
+        init_hidden_(self.fc1)
+        init_hidden_(self.fc2)
+        init_uniform_(self.fc_mu, 3e-3)  # small, so the first actions sit near the middle
+        # tanh gives [-1, 1]; scale and shift it onto any Box, asymmetric bounds included.
+        self.register_buffer("action_scale", (action_high - action_low) / 2)
+        self.register_buffer("action_bias", (action_high + action_low) / 2)
+
+    def forward(self, obs):
+        x = F.relu(self.fc1(obs))
+        x = F.relu(self.fc2(x))
+        return torch.tanh(self.fc_mu(x)) * self.action_scale + self.action_bias
+
+
+class QNetwork(nn.Module):
+    def __init__(self, obs_dim, action_dim):
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim, 400)
+        self.fc2 = nn.Linear(400 + action_dim, 300)  # the action enters at the second layer
+        self.fc_q = nn.Linear(300, 1)
+        init_hidden_(self.fc1)
+        init_hidden_(self.fc2)
+        init_uniform_(self.fc_q, 3e-3)
+
+    def forward(self, obs, action):
+        x = F.relu(self.fc1(obs))
+        x = F.relu(self.fc2(torch.cat([x, action], dim=1)))
+        return self.fc_q(x).squeeze(1)
+
+
+class Batch(NamedTuple):
+    observations: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    next_observations: torch.Tensor
+    terminations: torch.Tensor
+
+
+class ReplayBuffer:
+    # PER-BEGIN: the buffer keeps a priority per slot, here |TD error| in rank order
+    """A circular buffer of transitions, replayed by the rank of their |TD error|."""
+
+    def __init__(self, buffer_size, obs_dim, action_dim, device="cpu", seed=0, alpha=0.7):
+        # PER-END
+        self.buffer_size, self.device = buffer_size, device
+        self.observations = np.zeros((buffer_size, obs_dim), dtype=np.float32)
+        self.actions = np.zeros((buffer_size, action_dim), dtype=np.float32)
+        self.rewards = np.zeros(buffer_size, dtype=np.float32)
+        self.next_observations = np.zeros((buffer_size, obs_dim), dtype=np.float32)
+        self.terminations = np.zeros(buffer_size, dtype=np.float32)
+        self.pos, self.full = 0, False
+        self.rng = np.random.default_rng(seed)
+        # PER-BEGIN: priorities, kept sorted; new transitions get the largest priority seen so far
+        self.priorities = RankedPriorities(buffer_size, alpha)
+        self.max_priority = 1.0  # Algorithm 1 starts from D_1 = 1
+        # PER-END
+
+    def __len__(self):
+        return self.buffer_size if self.full else self.pos
+
+    def add(self, obs, action, reward, next_obs, terminated):
+        self.observations[self.pos] = obs
+        self.actions[self.pos] = action
+        self.rewards[self.pos] = reward
+        self.next_observations[self.pos] = next_obs
+        self.terminations[self.pos] = terminated
+        # PER-BEGIN: a new transition ranks first, so it is replayed soon and gets a real priority
+        self.priorities.update(self.pos, self.max_priority)
+        # PER-END
+        self.pos = (self.pos + 1) % self.buffer_size
+        self.full = self.full or self.pos == 0
+
+    # PER-BEGIN: sample by rank, weight by importance sampling, update with new |TD errors|
+    def sample(self, batch_size, beta):
+        """Stratified by rank: one draw from each of batch_size segments of equal probability."""
+        indices, probabilities = self.priorities.sample(batch_size, self.rng)
+        # Importance sampling: weights undo the bias of replaying by priority (fully at beta = 1).
+        weights = (len(self) * probabilities) ** -beta
+        weights /= weights.max()  # normalise by the batch's largest weight: weights <= 1
+        weights = torch.as_tensor(weights, dtype=torch.float32, device=self.device)
+        return self._batch(indices), weights, indices
+
+    def update_priorities(self, indices, td_errors):
+        priorities = np.abs(torch.as_tensor(td_errors).detach().cpu().numpy())
+        self.priorities.update(indices, priorities)
+        self.max_priority = max(self.max_priority, float(priorities.max()))
+
+    def probabilities(self):
+        """The probability with which one draw of sample picks each stored transition."""
+        return self.priorities.probabilities()[: len(self)]
+
+    # PER-END
+    def _batch(self, indices):
+        arrays = (
+            self.observations,
+            self.actions,
+            self.rewards,
+            self.next_observations,
+            self.terminations,
+        )
+        return Batch(*(torch.as_tensor(a[indices], device=self.device) for a in arrays))
+
+
+def evaluate(actor, env, episodes, device):
+    """Returns of the deterministic policy (no exploration noise)."""
+    returns = []
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        episode_return, done = 0.0, False
+        while not done:
+            with torch.no_grad():
+                action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device))
+            obs, reward, terminated, truncated, _ = env.step(action.cpu().numpy())
+            episode_return += float(reward)
+            done = terminated or truncated
+        returns.append(episode_return)
+    return np.array(returns)
+
+
+class CsvLog:
+    """A CSV file that is flushed after every row, so a killed run keeps its log."""
+
+    def __init__(self, path, fields):
+        self.file = open(path, "w", newline="")
+        self.writer = csv.DictWriter(self.file, fields)
+        self.writer.writeheader()
+
+    def write(self, row):
+        self.writer.writerow(row)
+        self.file.flush()
+
+
+if __name__ == "__main__":
+    args = parse_args()
+    check_env(args.env_id)
+    exp_name = os.path.splitext(os.path.basename(__file__))[0]
+    run_dir = os.path.join(
+        args.runs_dir, f"{args.env_id}__{exp_name}__{args.seed}__{int(time.time())}"
+    )
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(dataclasses.asdict(args), f, indent=2)
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.set_num_threads(args.threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    env = make_env(args.env_id, args.seed)
+    video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
+    eval_env = make_env(args.env_id, args.seed + 1, video_folder)
+    eval_env.reset(seed=args.seed + 1)  # seeds the evaluation episodes once
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    action_low, action_high = env.action_space.low, env.action_space.high
+
+    actor = Actor(obs_dim, action_low, action_high).to(device)
+    qf = QNetwork(obs_dim, action_dim).to(device)
+    actor_target, qf_target = copy.deepcopy(actor), copy.deepcopy(qf)
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.actor_lr)
+    # d/dtheta of critic_l2 * sum(theta^2) is 2 critic_l2 theta: exactly Adam's weight_decay term.
+    qf_optimizer = torch.optim.Adam(
+        qf.parameters(), lr=args.critic_lr, weight_decay=2 * args.critic_l2
+    )
+    # PER-BEGIN: the buffer takes the prioritization hyperparameters
+    rb = ReplayBuffer(
+        args.buffer_size, obs_dim, action_dim, device, seed=args.seed, alpha=args.alpha
+    )
+    # PER-END
+    noise = OUNoise(action_dim, args.ou_theta, args.ou_sigma, np.random.default_rng(args.seed))
+    noise_scale = (action_high - action_low) / 2
+
+    progress_fields = ["global_step", "episodic_return", "episodic_length", "sps"]
+    progress_fields += ["qf_loss", "actor_loss", "q_value"]
+    # PER-BEGIN: log the importance-sampling exponent and the mean weight beside the shared keys
+    progress_fields += ["beta", "mean_weight"]
+    # PER-END
+    progress = CsvLog(os.path.join(run_dir, "progress.csv"), progress_fields)
+    eval_fields = [
+        "global_step",
+        "eval_return_mean",
+        "eval_return_std",
+        "eval_return_min",
+        "eval_return_max",
+    ]
+    eval_log = CsvLog(os.path.join(run_dir, "eval.csv"), eval_fields)
+
+    def log_evaluation(step):
+        returns = evaluate(actor, eval_env, args.eval_episodes, device)
+        eval_log.write(
+            {
+                "global_step": step,
+                "eval_return_mean": returns.mean(),
+                "eval_return_std": returns.std(),
+                "eval_return_min": returns.min(),
+                "eval_return_max": returns.max(),
+            }
+        )
+
+    obs, _ = env.reset(seed=args.seed)
+    noise.reset()
+    episode_return, episode_length, last = 0.0, 0, {}
+    start_time = time.time()
+    bar = tqdm(range(args.total_timesteps), unit="step", mininterval=1.0, dynamic_ncols=True)
+    for global_step in bar:
+        # PER-BEGIN: anneal the importance-sampling exponent linearly from beta0 to 1 over training
+        beta = args.beta0 + (1.0 - args.beta0) * global_step / args.total_timesteps
+        # PER-END
+        # Act: the deterministic policy plus temporally correlated noise, clipped to the bounds.
+        with torch.no_grad():
+            action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
+        action = np.clip(action + noise_scale * noise.sample(), action_low, action_high)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        episode_return += float(reward)
+        episode_length += 1
+
+        if terminated or truncated:
+            sps = (global_step + 1) / (time.time() - start_time)
+            row = {"global_step": global_step + 1, "episodic_return": episode_return}
+            row |= {"episodic_length": episode_length, "sps": round(sps, 1)}
+            row |= {
+                key: float(value.mean()) for key, value in last.items()
+            }  # syncs once per episode
+            # PER-BEGIN: the importance-sampling exponent at the end of the episode
+            row["beta"] = beta
+            # PER-END
+            progress.write(row)
+            bar.set_postfix(sps=int(sps), episodic_return=f"{episode_return:.1f}", refresh=False)
+
+        # Store `terminated`, not `truncated`: a time limit is no property of the state, so the
+        # target still bootstraps from next_obs, the true final observation of the episode.
+        rb.add(obs, action, reward, next_obs, terminated)
+        if terminated or truncated:
+            obs, _ = env.reset()  # the reset observation starts a new transition, never ends one
+            noise.reset()
+            episode_return, episode_length = 0.0, 0
+        else:
+            obs = next_obs
+
+        if len(rb) >= args.learning_starts:
+            # PER-BEGIN: a prioritized batch comes with its importance-sampling weights and slots
+            batch, weights, indices = rb.sample(args.batch_size, beta)
+            # PER-END
+            with torch.no_grad():
+                next_q = qf_target(batch.next_observations, actor_target(batch.next_observations))
+                target_q = batch.rewards + args.gamma * (1.0 - batch.terminations) * next_q
+            q = qf(batch.observations, batch.actions)
+            td_error = target_q - q
+            # PER-BEGIN: weight each squared TD error; its size becomes the transition's new priority
+            qf_loss = (weights * td_error.pow(2)).mean()
+            rb.update_priorities(indices, td_error.detach())  # delta before the gradient step
+            # PER-END
+            qf_optimizer.zero_grad()
+            qf_loss.backward()
+            qf_optimizer.step()
+
+            actor_loss = -qf(batch.observations, actor(batch.observations)).mean()
+            actor_optimizer.zero_grad()
+            actor_loss.backward()  # also leaves gradients in qf; its zero_grad clears them
+            actor_optimizer.step()
+
+            with (
+                torch.no_grad()
+            ):  # soft target updates: target <- tau * online + (1 - tau) * target
+                for online, target in ((actor, actor_target), (qf, qf_target)):
+                    for p, p_target in zip(online.parameters(), target.parameters()):
+                        p_target.lerp_(p, args.tau)
+            last = {
+                "qf_loss": qf_loss.detach(),
+                "actor_loss": actor_loss.detach(),
+                "q_value": q.detach(),
+            }
+            # PER-BEGIN: the weights of the latest batch, averaged when the episode is logged
+            last["mean_weight"] = weights
+            # PER-END
+
+        if (global_step + 1) % args.eval_every == 0:
+            log_evaluation(global_step + 1)
+
+    if args.total_timesteps % args.eval_every:
+        log_evaluation(args.total_timesteps)
+    if args.save_model:
+        torch.save(
+            {"actor": actor.state_dict(), "qf": qf.state_dict()}, os.path.join(run_dir, "model.pt")
+        )
+    bar.close()
+    env.close()
+    eval_env.close()
+    print(f"run folder: {run_dir}")

@@ -1,0 +1,419 @@
+"""Tests for sumtree.RankedPriorities against a brute-force reference (np.lexsort on every query)."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy import stats
+
+from sumtree import RankedPriorities
+
+P_THRESHOLD = 1e-3
+# probabilities() may be formed in another order (or as differences of a cumulative sum) than
+# the reference; 1e-9 still separates neighbouring ranks (relative gap ~ alpha / n) for n << 1e8.
+RTOL_REFERENCE = 1e-9
+# stratification slack on the probability scale [0, 1]
+SEGMENT_TOL = 1e-9
+PROPERTY_SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
+
+
+# ----------------------------------------------------------------------------
+# brute-force reference
+# ----------------------------------------------------------------------------
+
+def last_write_wins(indices, priorities):
+    """Collapse duplicate indices, keeping the last priority given for each.
+
+    (Plain numpy fancy assignment does not guarantee which duplicate wins.)"""
+    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+    pri = np.asarray(priorities, dtype=np.float64).reshape(-1)
+    unique, first_in_reversed = np.unique(idx[::-1], return_index=True)
+    return unique, pri[::-1][first_in_reversed]
+
+
+class Reference:
+    def __init__(self, capacity, alpha):
+        self.alpha = alpha
+        self.priorities = np.zeros(capacity, dtype=np.float32)
+        self.stored = np.zeros(capacity, dtype=bool)
+
+    @property
+    def n(self):
+        return int(self.stored.sum())
+
+    def update(self, indices, priorities):
+        idx, pri = last_write_wins(indices, priorities)
+        self.priorities[idx] = pri.astype(np.float32)
+        self.stored[idx] = True
+
+    def order(self):
+        """Stored indices by rank: float32 priority descending, then index ascending."""
+        stored = np.flatnonzero(self.stored)
+        return stored[np.lexsort((stored, -self.priorities[stored]))]  # last key is the primary one
+
+    def ranks(self):
+        ranks = np.zeros(self.stored.size, dtype=np.int64)
+        ranks[self.order()] = np.arange(1, self.n + 1)
+        return ranks
+
+    def rank_probabilities(self):
+        """Probability of rank k = 1..n."""
+        weights = np.arange(1, self.n + 1, dtype=np.float64) ** -self.alpha
+        return weights / weights.sum()
+
+    def probabilities(self):
+        probabilities = np.zeros(self.stored.size)
+        probabilities[self.order()] = self.rank_probabilities()
+        return probabilities
+
+
+def random_priorities(rng, n):
+    """Half continuous, half from a few values (many ties, including 0)."""
+    continuous = rng.exponential(1.0, n)
+    tied = rng.integers(0, 8, n) / 2.0
+    return np.where(rng.random(n) < 0.5, continuous, tied)
+
+
+# ----------------------------------------------------------------------------
+# assertions
+# ----------------------------------------------------------------------------
+
+def assert_matches_reference(ranked, ref):
+    assert len(ranked) == ref.n
+    ranks = ranked.ranks()
+    assert ranks.dtype == np.int64 and ranks.shape == ref.stored.shape
+    np.testing.assert_array_equal(ranks, ref.ranks())
+    stored = np.flatnonzero(ref.stored)
+    np.testing.assert_array_equal(
+        np.asarray(ranked[stored], dtype=np.float64), ref.priorities[stored].astype(np.float64)
+    )
+    if ref.n == 0:
+        return
+    probabilities = ranked.probabilities()
+    assert probabilities.dtype == np.float64 and probabilities.shape == ref.stored.shape
+    np.testing.assert_allclose(probabilities, ref.probabilities(), rtol=RTOL_REFERENCE, atol=0)
+    assert abs(probabilities.sum() - 1.0) < 1e-12
+
+
+def assert_valid_sample(ranked, ref, batch_size, rng, check_own_probabilities=True):
+    """Each draw is a stored index whose reference probability equals the returned one (so its
+    rank is exactly the rank that was drawn), ranks are non-decreasing, and the rank of draw j
+    has a probability interval meeting segment [j, j+1) / B."""
+    indices, probabilities = ranked.sample(batch_size, rng)
+    assert indices.dtype == np.int64 and indices.shape == (batch_size,)
+    assert probabilities.dtype == np.float64 and probabilities.shape == (batch_size,)
+    assert np.all(ref.stored[indices]), "drew a never-stored index"
+    np.testing.assert_allclose(probabilities, ref.probabilities()[indices], rtol=RTOL_REFERENCE, atol=0)
+    if check_own_probabilities:
+        np.testing.assert_allclose(probabilities, ranked.probabilities()[indices], rtol=1e-12, atol=0)
+    ranks = ref.ranks()[indices]
+    assert np.all(np.diff(ranks) >= 0), "ranks of stratified draws must be non-decreasing"
+    cumulative = np.concatenate([[0.0], np.cumsum(ref.rank_probabilities())])
+    j = np.arange(batch_size)
+    assert np.all(cumulative[ranks - 1] <= (j + 1) / batch_size + SEGMENT_TOL)
+    assert np.all(cumulative[ranks] >= j / batch_size - SEGMENT_TOL)
+    return indices
+
+
+def segment_probabilities(weights, batch_size):
+    """P[j, k]: probability that stratified draw j picks item k (overlap of k's interval with segment j)."""
+    edges = np.concatenate([[0.0], np.cumsum(weights)])
+    edges /= edges[-1]
+    cuts = np.arange(batch_size + 1)[:, None] / batch_size
+    lo = np.maximum(edges[None, :-1], cuts[:-1])
+    hi = np.minimum(edges[None, 1:], cuts[1:])
+    return np.clip(hi - lo, 0.0, None) * batch_size
+
+
+def assert_frequencies(counts, probabilities, threshold=P_THRESHOLD):
+    """Chi-square goodness of fit; items of probability 0 must never be drawn."""
+    probabilities = np.where(probabilities > 1e-12, probabilities, 0.0)
+    probabilities = probabilities / probabilities.sum()
+    support = probabilities > 0
+    assert counts[~support].sum() == 0, f"drew items of probability 0: {np.flatnonzero(counts * ~support)}"
+    if support.sum() > 1:
+        expected = probabilities[support] * counts.sum()
+        assert expected.min() >= 5, "test design: too few draws for a chi-square test"
+        pvalue = stats.chisquare(counts[support], expected).pvalue
+        assert pvalue > threshold, f"counts {counts[support]} vs expected {expected}: p = {pvalue:.2e}"
+
+
+def build(capacity, alpha, indices, priorities):
+    ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
+    ranked.update(indices, priorities)
+    ref.update(indices, priorities)
+    return ranked, ref
+
+
+# ----------------------------------------------------------------------------
+# against the reference
+# ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("capacity, alpha", [(1, 0.7), (3, 0.0), (64, 0.5), (1000, 1.3), (1025, 0.7)])
+def test_random_update_sequences_match_reference(capacity, alpha):
+    rng = np.random.default_rng(capacity)
+    ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
+    assert ranked.capacity == capacity and ranked.alpha == alpha
+    for _ in range(25):
+        n = int(rng.integers(1, capacity // 4 + 2))
+        indices = rng.integers(0, capacity, n)
+        priorities = random_priorities(rng, n)
+        ranked.update(indices, priorities)
+        ref.update(indices, priorities)
+        assert_matches_reference(ranked, ref)
+        assert_valid_sample(ranked, ref, int(rng.integers(1, 300)), rng)
+
+
+@st.composite
+def update_sequences(draw):
+    capacity = draw(st.integers(1, 40))
+    priority = st.one_of(
+        st.sampled_from([0.0, 1.0, 2.0, 1.0 + 1e-9]),  # 1 + 1e-9 ties with 1.0 in float32
+        st.floats(0.0, 1e6),
+    )
+    batch = st.lists(st.tuples(st.integers(0, capacity - 1), priority), min_size=1, max_size=2 * capacity)
+    return capacity, draw(st.lists(batch, min_size=1, max_size=5))
+
+
+@PROPERTY_SETTINGS
+@given(update_sequences(), st.floats(0.0, 3.0), st.integers(1, 50), st.integers(0, 2**32 - 1))
+def test_property_updates_and_samples(case, alpha, batch_size, seed):
+    capacity, batches = case
+    rng = np.random.default_rng(seed)
+    ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
+    for batch in batches:
+        indices, priorities = zip(*batch)
+        ranked.update(list(indices), list(priorities))
+        ref.update(indices, priorities)
+        assert_matches_reference(ranked, ref)
+        assert_valid_sample(ranked, ref, batch_size, rng)
+
+
+@PROPERTY_SETTINGS
+@given(
+    st.integers(1, 600),
+    st.integers(1, 40),
+    st.integers(1, 600),
+    st.floats(0.0, 2.0),
+    st.integers(0, 2**32 - 1),
+)
+def test_property_long_numpy_update_sequences(capacity, n_steps, max_batch, alpha, seed):
+    # longer sequences than the list strategy above, so that buffered changes pile up
+    rng = np.random.default_rng(seed)
+    ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
+    for _ in range(n_steps):
+        n = int(rng.integers(1, max_batch + 1))
+        indices = rng.integers(0, capacity, n)
+        priorities = random_priorities(rng, n)
+        ranked.update(indices, priorities)
+        ref.update(indices, priorities)
+        assert_valid_sample(ranked, ref, int(rng.integers(1, 64)), rng, check_own_probabilities=False)
+    assert_matches_reference(ranked, ref)
+
+
+# ----------------------------------------------------------------------------
+# interleaved sampling and updating, long enough for many rebuilds
+# ----------------------------------------------------------------------------
+
+def test_interleaved_sample_and_update_over_many_steps():
+    capacity, alpha, batch_size = 5000, 0.6, 32
+    rng = np.random.default_rng(10)
+    new_indices = iter(rng.permutation(capacity))
+    first = np.array([next(new_indices) for _ in range(1000)])
+    ranked, ref = build(capacity, alpha, first, random_priorities(rng, first.size))
+    for step in range(1, 2001):
+        indices = assert_valid_sample(ranked, ref, batch_size, rng, check_own_probabilities=False)
+        # the sampled ones get new priorities and two never-seen indices are added
+        added = np.array([next(new_indices), next(new_indices)])
+        update = np.concatenate([indices, added])
+        priorities = random_priorities(rng, update.size)
+        ranked.update(update, priorities)
+        ref.update(update, priorities)
+        if step % 250 == 0:
+            assert_matches_reference(ranked, ref)
+            # a big sample reads ranks all along the order, each checked exactly
+            assert_valid_sample(ranked, ref, 2000, rng)
+    assert len(ranked) == capacity
+
+
+def test_interleaved_with_batches_of_very_different_sizes():
+    capacity, alpha = 5000, 0.8
+    rng = np.random.default_rng(11)
+    ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
+    for _ in range(60):
+        n = int(rng.choice([1, 7, 100, 700, 4000]))
+        indices = rng.integers(0, capacity, n)
+        priorities = random_priorities(rng, n)
+        ranked.update(indices, priorities)
+        ref.update(indices, priorities)
+        assert_valid_sample(ranked, ref, 1000, rng, check_own_probabilities=False)
+    assert_matches_reference(ranked, ref)
+
+
+# ----------------------------------------------------------------------------
+# sampling frequencies
+# ----------------------------------------------------------------------------
+
+STORED = np.array([0, 2, 3, 5, 7, 8, 10, 11])  # 8 of 12 indices: a partly filled buffer
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.7, 1.5])
+def test_sample_frequencies_per_segment_match_rank_probabilities(alpha):
+    rng = np.random.default_rng(12)
+    ranked, ref = build(12, alpha, STORED, [0.5, 2.0, 2.0, 0.0, 9.0, 1.0, 3.0, 2.0])
+    batch_size, n_calls = 3, 8000
+    draws = np.stack([ranked.sample(batch_size, rng)[0] for _ in range(n_calls)])
+    assert np.all(np.isin(draws, STORED)), "never-stored indices must never be drawn"
+    ranks = ref.ranks()[draws] - 1  # 0-based ranks of every draw
+    per_segment = segment_probabilities(ref.rank_probabilities(), batch_size)
+    for j in range(batch_size):
+        counts = np.bincount(ranks[:, j], minlength=ref.n)
+        assert_frequencies(counts, per_segment[j], P_THRESHOLD / batch_size)
+    assert_frequencies(np.bincount(draws.ravel(), minlength=12), ranked.probabilities())
+
+
+def test_sample_pooled_frequencies_match_probabilities():
+    rng = np.random.default_rng(13)
+    ranked, ref = build(12, 0.7, STORED, rng.uniform(0, 1, STORED.size))
+    probabilities = ranked.probabilities()
+    assert np.all(probabilities[np.setdiff1d(np.arange(12), STORED)] == 0.0)
+    draws = np.concatenate([ranked.sample(b, rng)[0] for b in (1, 7, 50_001, 30_000)])
+    assert_frequencies(np.bincount(draws, minlength=12), probabilities)
+
+
+def test_alpha_zero_is_uniform():
+    rng = np.random.default_rng(14)
+    ranked, ref = build(12, 0.0, STORED, rng.uniform(0, 1, STORED.size))
+    expected = np.where(ref.stored, 1.0 / STORED.size, 0.0)
+    np.testing.assert_allclose(ranked.probabilities(), expected, rtol=1e-12, atol=0)
+    indices, probabilities = ranked.sample(1000, rng)
+    np.testing.assert_allclose(probabilities, 1.0 / STORED.size, rtol=1e-12)
+    draws = np.concatenate([ranked.sample(b, rng)[0] for b in (3, 40_001)])
+    assert_frequencies(np.bincount(draws, minlength=12), expected)
+
+
+def test_probabilities_follow_the_rank_formula():
+    alpha, n = 0.7, 8
+    ranked, _ = build(n, alpha, np.arange(n), np.arange(n, dtype=np.float64))  # index n-1 has rank 1
+    weights = np.arange(1, n + 1, dtype=np.float64) ** -alpha
+    np.testing.assert_allclose(ranked.probabilities()[::-1], weights / weights.sum(), rtol=RTOL_REFERENCE)
+
+
+# ----------------------------------------------------------------------------
+# ties, rounding, duplicates, partial fill
+# ----------------------------------------------------------------------------
+
+def test_ties_are_ordered_by_index():
+    ranked, ref = build(10, 0.5, [5, 2, 7, 0, 9], [1.0, 1.0, 3.0, 1.0, 1.0])
+    ranks = ranked.ranks()
+    assert ranks[7] == 1
+    np.testing.assert_array_equal(ranks[[0, 2, 5, 9]], [2, 3, 4, 5])
+    assert_matches_reference(ranked, ref)
+
+
+def test_priorities_equal_in_float32_are_ties():
+    # 1 + 1e-10 > 1 in float64 but rounds to 1.0 in float32: the smaller index must come first
+    ranked, ref = build(10, 0.5, [9, 2], [1.0 + 1e-10, 1.0])
+    assert float(ranked[9]) == np.float32(1.0 + 1e-10) == 1.0
+    assert ranked.ranks()[2] == 1 and ranked.ranks()[9] == 2
+    assert_matches_reference(ranked, ref)
+
+
+def test_stored_values_are_float32_rounded():
+    values = np.array([0.1, 1.0 / 3.0, 123.456789, 1e-30])
+    ranked, _ = build(4, 0.5, np.arange(4), values)
+    np.testing.assert_array_equal(np.asarray(ranked[np.arange(4)], dtype=np.float64),
+                                  values.astype(np.float32).astype(np.float64))
+
+
+def test_zero_priority_is_still_stored_and_sampled():
+    rng = np.random.default_rng(15)
+    ranked, ref = build(5, 1.0, [1, 3], [0.0, 2.0])
+    assert len(ranked) == 2 and ranked.ranks()[1] == 2 and ranked.ranks()[3] == 1
+    assert ranked.probabilities()[1] > 0
+    draws = ranked.sample(30_000, rng)[0]
+    assert_frequencies(np.bincount(draws, minlength=5), ref.probabilities())
+
+
+def test_duplicate_indices_last_write_wins():
+    ranked, ref = build(6, 0.5, [4, 4, 1, 4], [1.0, 9.0, 5.0, 2.0])
+    assert len(ranked) == 2
+    assert float(ranked[4]) == 2.0
+    assert ranked.ranks()[1] == 1 and ranked.ranks()[4] == 2
+    assert_matches_reference(ranked, ref)
+    rng = np.random.default_rng(16)
+    for _ in range(20):
+        indices = rng.integers(0, 6, 30)
+        priorities = rng.uniform(0, 3, 30)
+        ranked.update(indices, priorities)
+        ref.update(indices, priorities)
+        assert_matches_reference(ranked, ref)
+
+
+def test_partial_fill_never_samples_unstored_indices():
+    rng = np.random.default_rng(17)
+    capacity = 2000
+    stored = rng.choice(capacity, 300, replace=False)
+    ranked, ref = build(capacity, 0.7, stored, random_priorities(rng, stored.size))
+    assert len(ranked) == 300
+    ranks, probabilities = ranked.ranks(), ranked.probabilities()
+    unstored = np.setdiff1d(np.arange(capacity), stored)
+    assert np.all(ranks[unstored] == 0) and np.all(probabilities[unstored] == 0.0)
+    np.testing.assert_array_equal(np.sort(ranks[stored]), np.arange(1, 301))
+    for batch_size in (1, 64, 5000):
+        indices = assert_valid_sample(ranked, ref, batch_size, rng)
+        assert np.all(np.isin(indices, stored))
+
+
+def test_scalar_update_and_item_access():
+    ranked = RankedPriorities(4, 0.5)
+    ranked.update(2, 1.5)
+    ranked.update(np.int64(0), np.float64(3.0))
+    assert len(ranked) == 2
+    assert float(ranked[2]) == 1.5 and float(ranked[0]) == 3.0
+    np.testing.assert_array_equal(ranked.ranks(), [1, 0, 2, 0])
+
+
+# ----------------------------------------------------------------------------
+# bad inputs
+# ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("capacity, alpha", [(0, 0.5), (-1, 0.5), (4, -0.1), (4, np.nan), (4, np.inf)])
+def test_bad_constructor_arguments_rejected(capacity, alpha):
+    with pytest.raises(ValueError):
+        RankedPriorities(capacity, alpha)
+
+
+CAPACITY = 6
+BAD_UPDATES = [
+    ([0, 4], [1.0, -1.0], ValueError),  # 4 is not stored yet: it must not become stored
+    ([0, 4], [1.0, -1e-300], ValueError),
+    ([0, 4], [1.0, np.nan], ValueError),
+    ([0, 4], [1.0, np.inf], ValueError),
+    (4, np.nan, ValueError),
+    ([4, -1], [1.0, 1.0], IndexError),
+    ([4, CAPACITY], [1.0, 1.0], IndexError),
+    (CAPACITY, 1.0, IndexError),
+    ([0, 4], [1.0], ValueError),
+    ([4], [1.0, 2.0], ValueError),
+]
+
+
+@pytest.mark.parametrize("indices, priorities, error", BAD_UPDATES)
+def test_rejected_update_changes_nothing(indices, priorities, error):
+    ranked, ref = build(CAPACITY, 0.5, [0, 1, 2, 3], [3.0, 1.0, 2.0, 0.5])
+    with pytest.raises(error):
+        ranked.update(indices, priorities)
+    assert_matches_reference(ranked, ref)
+    assert ranked.ranks()[4] == 0
+    # and later updates still work from the unchanged state
+    ranked.update([4, 1], [5.0, 4.0])
+    ref.update([4, 1], [5.0, 4.0])
+    assert_matches_reference(ranked, ref)
+    assert_valid_sample(ranked, ref, 5, np.random.default_rng(0))
+
+
+def test_sample_on_empty_structure_rejected():
+    ranked = RankedPriorities(4, 0.5)
+    assert len(ranked) == 0
+    np.testing.assert_array_equal(ranked.ranks(), np.zeros(4, dtype=np.int64))
+    with pytest.raises(ValueError):
+        ranked.sample(1, np.random.default_rng(0))

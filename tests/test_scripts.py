@@ -1,0 +1,608 @@
+"""Tests of the three training scripts as programs and of their non-buffer components.
+
+* import without side effects, `Args` defaults, `--help`
+* OUNoise dynamics and statistics
+* bad command-line input: exit code 2, one line on stderr, no runs folder
+* end-to-end runs on Pendulum-v1 and InvertedPendulum-v5 (subprocesses, cwd = a tmp dir)
+* same seed twice gives the same episodic returns
+* truncation vs termination in the stored transitions (in-process, TinyChain-v0)
+
+The subprocess runs are started by module-scoped fixtures, two at a time (2 CPU cores),
+so each program is run once and checked by several tests.
+"""
+import csv
+import dataclasses
+import importlib
+import json
+import math
+import os
+import re
+import runpy
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # for tiny_env
+import tiny_env  # noqa: E402  (registers TinyChain-v0)
+
+REPO = Path(__file__).resolve().parent.parent
+UNIFORM = "ddpg_uniform"
+PROPORTIONAL = "ddpg_per_proportional"
+RANK = "ddpg_per_rank"
+SCRIPTS = [UNIFORM, PROPORTIONAL, RANK]
+PER_SCRIPTS = [PROPORTIONAL, RANK]
+WORKERS = 2  # parallel subprocesses
+P_THRESHOLD = 1e-3
+
+COMMON_DEFAULTS = {
+    "total_timesteps": 1000000,
+    "buffer_size": 10000,
+    "batch_size": 32,
+    "gamma": 0.99,
+    "tau": 0.01,
+    "actor_lr": 1e-4,
+    "critic_lr": 1e-3,
+}
+PER_DEFAULTS = {
+    RANK: {"alpha": 0.7, "beta0": 0.5},
+    PROPORTIONAL: {"alpha": 0.6, "beta0": 0.4, "eps": 1e-6},
+    UNIFORM: {},
+}
+COMMON_FLAGS = [
+    "--env-id", "--seed", "--total-timesteps", "--learning-starts", "--buffer-size",
+    "--batch-size", "--gamma", "--tau", "--actor-lr", "--critic-lr", "--eval-every",
+    "--eval-episodes", "--capture-video", "--no-capture-video", "--save-model",
+    "--no-save-model", "--cuda", "--no-cuda", "--torch-deterministic", "--runs-dir", "--threads",
+]  # fmt: skip
+EXTRA_FLAGS = {UNIFORM: [], RANK: ["--alpha", "--beta0"], PROPORTIONAL: ["--alpha", "--beta0", "--eps"]}
+
+PROGRESS_COLUMNS = {"global_step", "episodic_return", "episodic_length", "sps", "qf_loss", "actor_loss"}
+PER_PROGRESS_COLUMNS = {"beta", "mean_weight"}
+EVAL_COLUMNS = {"global_step", "eval_return_mean", "eval_return_std"}
+
+# Pendulum-v1: cost per step = th^2 + 0.1*thdot^2 + 0.001*u^2 with |th| <= pi, |thdot| <= 8, |u| <= 2
+PENDULUM_MAX_COST = math.pi**2 + 0.1 * 8**2 + 0.001 * 2**2
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def script_path(script):
+    return REPO / f"{script}.py"
+
+
+def load(script):
+    return importlib.import_module(script)
+
+
+def field_name(flag):
+    return flag.lstrip("-").replace("-", "_")
+
+
+def subprocess_env():
+    env = dict(os.environ)
+    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1")
+    return env
+
+
+@dataclasses.dataclass
+class Run:
+    """A finished subprocess: what it was given and what it left behind."""
+
+    script: str
+    args: list
+    cwd: Path
+    returncode: int
+    stdout: str
+    stderr: str
+    started: float
+    finished: float
+
+    def describe(self):
+        return (
+            f"{self.script} {' '.join(self.args)} (cwd {self.cwd}) -> rc {self.returncode}\n"
+            f"--- stdout (tail) ---\n{self.stdout[-3000:]}\n--- stderr (tail) ---\n{self.stderr[-3000:]}"
+        )
+
+
+def run_script(script, args, cwd, timeout=300):
+    cwd = Path(cwd)
+    cwd.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    proc = subprocess.run(
+        [sys.executable, str(script_path(script)), *args],
+        cwd=cwd, env=subprocess_env(), capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+    return Run(script, list(args), cwd, proc.returncode, proc.stdout, proc.stderr, started, time.time())
+
+
+def run_python(code, cwd, timeout=120):
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=subprocess_env(), capture_output=True, text=True, timeout=timeout
+    )
+    return proc
+
+
+def run_all(jobs):
+    """jobs: dict key -> zero-argument callable; runs them WORKERS at a time."""
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        futures = {key: pool.submit(job) for key, job in jobs.items()}
+        return {key: f.result() for key, f in futures.items()}
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        return reader.fieldnames or [], list(reader)
+
+
+def column(rows, name):
+    return np.array([float(r[name]) if r[name] not in ("", None) else np.nan for r in rows], dtype=np.float64)
+
+
+def run_dir(run):
+    """The single run folder the program created under cwd/runs."""
+    runs = run.cwd / "runs"
+    assert runs.is_dir(), run.describe()
+    dirs = [p for p in runs.iterdir() if p.is_dir()]
+    assert len(dirs) == 1, (dirs, run.describe())
+    return dirs[0]
+
+
+def flag_value(args, flag):
+    i = len(args) - 1 - args[::-1].index(flag)
+    return args[i + 1]
+
+
+def expected_value(args, name, default):
+    """The value a field should get from a command line (the last occurrence wins)."""
+    flag = "--" + name.replace("_", "-")
+    if isinstance(default, bool):
+        switches = [a for a in args if a in (flag, "--no-" + name.replace("_", "-"))]
+        return switches[-1] == flag if switches else default
+    if flag not in args:
+        return default
+    text = flag_value(args, flag)
+    if isinstance(default, int):
+        return int(text)
+    if isinstance(default, float):
+        return float(text)
+    return text
+
+
+def numbers_in(text):
+    return [float(t) for t in re.findall(r"(?<![\w.])-?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?", text)]
+
+
+def help_chunk(help_text, flag):
+    """The lines of a --help text that describe one option."""
+    lines = help_text.splitlines()
+    pattern = re.compile(rf"(?<![\w-]){re.escape(flag)}(?![\w-])")
+    for i, line in enumerate(lines):
+        if line.lstrip().startswith("-") and pattern.search(line):
+            chunk = [line]
+            for nxt in lines[i + 1 :]:
+                if nxt.lstrip().startswith("-"):
+                    break
+                chunk.append(nxt)
+            return "\n".join(chunk)
+    return None
+
+
+# --------------------------------------------------------------------------- import, Args, --help
+
+
+@pytest.fixture(scope="module")
+def import_results(tmp_path_factory):
+    def job(script):
+        cwd = tmp_path_factory.mktemp(f"import-{script}")
+        code = f"import sys; sys.path.insert(0, {str(REPO)!r}); import {script}"
+        return cwd, run_python(code, cwd)
+
+    return run_all({s: (lambda s=s: job(s)) for s in SCRIPTS})
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_import_has_no_side_effects(script, import_results):
+    cwd, proc = import_results[script]
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == ""
+    assert "Traceback" not in proc.stderr
+    assert list(cwd.iterdir()) == []  # no runs/, videos/, files
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_module_interface(script):
+    module = load(script)
+    for name in ("Args", "make_env", "OUNoise", "Actor", "QNetwork", "ReplayBuffer"):
+        assert hasattr(module, name), name
+        assert callable(getattr(module, name)), name
+    assert dataclasses.is_dataclass(module.Args)
+    fields = {f.name for f in dataclasses.fields(module.Args)}
+    expected = {field_name(f) for f in COMMON_FLAGS + EXTRA_FLAGS[script] if not f.startswith("--no-")}
+    assert expected <= fields, expected - fields
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_args_defaults(script):
+    args = load(script).Args()
+    for name, value in {**COMMON_DEFAULTS, **PER_DEFAULTS[script]}.items():
+        assert getattr(args, name) == value, name
+    assert args.runs_dir == "runs"
+
+
+@pytest.fixture(scope="module")
+def help_results(tmp_path_factory):
+    return run_all(
+        {s: (lambda s=s: run_script(s, ["--help"], tmp_path_factory.mktemp(f"help-{s}"))) for s in SCRIPTS}
+    )
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_help_lists_every_flag_with_its_default(script, help_results):
+    run = help_results[script]
+    assert run.returncode == 0, run.describe()
+    for flag in COMMON_FLAGS + EXTRA_FLAGS[script]:
+        assert help_chunk(run.stdout, flag) is not None, f"{flag} missing from --help"
+    for name, value in {**COMMON_DEFAULTS, **PER_DEFAULTS[script]}.items():
+        chunk = help_chunk(run.stdout, "--" + name.replace("_", "-"))
+        assert any(math.isclose(x, value, rel_tol=1e-12) for x in numbers_in(chunk)), (name, value, chunk)
+    assert not (run.cwd / "runs").exists()
+
+
+# --------------------------------------------------------------------------- OUNoise
+
+
+def ou_path(script, size, steps, theta, sigma, seed):
+    noise = load(script).OUNoise(size, theta=theta, sigma=sigma, rng=np.random.default_rng(seed))
+    return np.stack([noise.sample() for _ in range(steps)])
+
+
+OU_PARAMS = [(0.15, 0.2), (0.4, 1.3)]  # the defaults, and another pair so defaults can't be baked in
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("theta,sigma", OU_PARAMS)
+def test_ou_stationary_mean_and_variance(script, theta, sigma):
+    size, burn_in = 20000, 150  # (1-theta)^(2*burn_in) is negligible: x is stationary
+    x = ou_path(script, size, burn_in + 1, theta, sigma, seed=1)[-1]  # independent across components
+    variance = sigma**2 / (theta * (2 - theta))
+    z = x.mean() / math.sqrt(variance / size)
+    assert 2 * stats.norm.sf(abs(z)) > P_THRESHOLD, z
+    chi2 = float(np.sum(x**2) / variance)  # mean known to be 0: chi-square with `size` dof
+    assert 2 * min(stats.chi2.cdf(chi2, size), stats.chi2.sf(chi2, size)) > P_THRESHOLD, chi2 / size
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("theta,sigma", OU_PARAMS)
+def test_ou_increments_and_autocorrelation(script, theta, sigma):
+    size, burn_in = 20000, 150
+    path = ou_path(script, size, burn_in + 2, theta, sigma, seed=2)
+    x0, x1 = path[-2], path[-1]
+    # lag-1 autocorrelation 1 - theta (least-squares slope, its standard error sqrt((1-rho^2)/n))
+    rho = 1 - theta
+    slope = float(np.sum(x0 * x1) / np.sum(x0**2))
+    z = (slope - rho) / math.sqrt((1 - rho**2) / size)
+    assert 2 * stats.norm.sf(abs(z)) > P_THRESHOLD, (slope, rho)
+    # the innovation x1 - (1-theta) x0 is sigma * N(0, 1), independent of x0
+    innovation = (x1 - rho * x0) / sigma
+    chi2 = float(np.sum(innovation**2))
+    assert 2 * min(stats.chi2.cdf(chi2, size), stats.chi2.sf(chi2, size)) > P_THRESHOLD, chi2 / size
+    r = stats.pearsonr(innovation, x0)
+    assert r.pvalue > P_THRESHOLD, r
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_ou_reset_returns_state_to_zero(script):
+    """Two noises on equal generators consume the same normals; after reset the one
+    differs from the other by exactly (1-theta) times the pre-reset state."""
+    module = load(script)
+    size, theta, sigma, steps = 6, 0.3, 0.7, 25
+    a = module.OUNoise(size, theta=theta, sigma=sigma, rng=np.random.default_rng(5))
+    b = module.OUNoise(size, theta=theta, sigma=sigma, rng=np.random.default_rng(5))
+    for _ in range(steps):
+        xa, xb = a.sample(), b.sample()
+    np.testing.assert_array_equal(xa, xb)
+    assert np.all(xb != 0)
+    a.reset()
+    ya, yb = a.sample(), b.sample()
+    assert ya.shape == (size,)
+    np.testing.assert_allclose(yb - ya, (1 - theta) * xb, rtol=1e-6, atol=1e-6)
+    # and the first sample after reset is N(0, sigma^2), not the stationary N(0, sigma^2/(theta(2-theta)))
+    big = module.OUNoise(20000, theta=theta, sigma=sigma, rng=np.random.default_rng(6))
+    for _ in range(30):
+        big.sample()
+    big.reset()
+    first = big.sample() / sigma
+    chi2 = float(np.sum(first**2))
+    assert 2 * min(stats.chi2.cdf(chi2, first.size), stats.chi2.sf(chi2, first.size)) > P_THRESHOLD
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_ou_same_seed_same_sequence(script):
+    a = ou_path(script, 4, 50, 0.15, 0.2, seed=9)
+    b = ou_path(script, 4, 50, 0.15, 0.2, seed=9)
+    c = ou_path(script, 4, 50, 0.15, 0.2, seed=10)
+    assert a.shape == (50, 4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+# --------------------------------------------------------------------------- bad input
+
+# A valid, tiny run; each bad case appends flags that override it (the last occurrence wins).
+BAD_BASE = ["--env-id", "Pendulum-v1", "--total-timesteps", "40", "--learning-starts", "10",
+            "--eval-every", "1000", "--eval-episodes", "1", "--no-capture-video", "--no-save-model"]  # fmt: skip
+COMMON_BAD = {
+    # case: (extra flags, the one-line message must contain one of these, case-insensitive)
+    "non-box-action-space": (["--env-id", "CartPole-v1"], ["Box"]),
+    "unknown-env": (["--env-id", "NoSuchEnv-v0"], ["NoSuchEnv-v0"]),
+    "batch-size-zero": (["--batch-size", "0"], ["batch-size", "batch_size"]),
+    "buffer-smaller-than-batch": (["--buffer-size", "16", "--batch-size", "32"], ["buffer-size", "buffer_size"]),
+    "gamma-above-one": (["--gamma", "1.5"], ["gamma"]),
+    "total-timesteps-zero": (["--total-timesteps", "0"], ["total-timesteps", "total_timesteps"]),
+    "unparseable-batch-size": (["--batch-size", "abc"], ["batch-size", "batch_size"]),
+}
+PER_BAD = {
+    "alpha-negative": (["--alpha", "-0.1"], ["alpha"]),
+    "beta0-above-one": (["--beta0", "1.5"], ["beta0"]),
+}
+BAD_CASES = [(s, c) for s in SCRIPTS for c in COMMON_BAD] + [(s, c) for s in PER_SCRIPTS for c in PER_BAD]
+
+
+@pytest.fixture(scope="module")
+def bad_input_results(tmp_path_factory):
+    def job(script, case):
+        extra, _ = {**COMMON_BAD, **PER_BAD}[case]
+        return run_script(script, BAD_BASE + extra, tmp_path_factory.mktemp(f"bad-{script}-{case}"), timeout=120)
+
+    return run_all({(s, c): (lambda s=s, c=c: job(s, c)) for s, c in BAD_CASES})
+
+
+@pytest.mark.parametrize("script,case", BAD_CASES)
+def test_bad_input_exits_2_with_one_line(script, case, bad_input_results):
+    run = bad_input_results[(script, case)]
+    _, needles = {**COMMON_BAD, **PER_BAD}[case]
+    assert run.returncode == 2, run.describe()
+    assert "Traceback" not in run.stderr, run.describe()
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].strip(), run.describe()
+    assert any(n.lower() in lines[0].lower() for n in needles), (needles, lines[0])
+    assert not (run.cwd / "runs").exists(), run.describe()
+
+
+# --------------------------------------------------------------------------- end to end
+
+E2E_COMMON = ["--total-timesteps", "300", "--learning-starts", "100", "--eval-episodes", "1",
+              "--no-capture-video", "--no-cuda", "--torch-deterministic", "--threads", "1"]  # fmt: skip
+PENDULUM_ARGS = ["--env-id", "Pendulum-v1", "--seed", "1", "--eval-every", "200", "--save-model"]
+# non-default hyperparameters, to check that config.json records the flags
+INVERTED_ARGS = ["--env-id", "InvertedPendulum-v5", "--seed", "3", "--eval-every", "150", "--no-save-model",
+                 "--gamma", "0.98", "--tau", "0.02", "--actor-lr", "0.0003", "--critic-lr", "0.002",
+                 "--buffer-size", "5000", "--batch-size", "16"]  # fmt: skip
+INVERTED_EXTRA = {UNIFORM: [], RANK: ["--alpha", "0.5", "--beta0", "0.3"],
+                  PROPORTIONAL: ["--alpha", "0.5", "--beta0", "0.3", "--eps", "1e-05"]}  # fmt: skip
+
+
+def e2e_args(script, env_key):
+    if env_key == "pendulum":
+        return E2E_COMMON + PENDULUM_ARGS
+    return E2E_COMMON + INVERTED_ARGS + INVERTED_EXTRA[script]
+
+
+# (script, env, repeat): the InvertedPendulum run is repeated to check determinism
+E2E_RUNS = [(s, env, 0) for s in SCRIPTS for env in ("pendulum", "inverted")] + [(s, "inverted", 1) for s in SCRIPTS]
+E2E_KEYS = [(s, env) for s in SCRIPTS for env in ("pendulum", "inverted")]
+
+
+@pytest.fixture(scope="module")
+def e2e_results(tmp_path_factory):
+    def job(script, env_key, repeat):
+        cwd = tmp_path_factory.mktemp(f"e2e-{script}-{env_key}-{repeat}")
+        return run_script(script, e2e_args(script, env_key), cwd, timeout=400)
+
+    return run_all({key: (lambda key=key: job(*key)) for key in E2E_RUNS})
+
+
+@pytest.fixture
+def e2e_run(request, e2e_results):
+    script, env_key = request.param
+    run = e2e_results[(script, env_key, 0)]
+    assert run.returncode == 0, run.describe()
+    assert "Traceback" not in run.stderr, run.describe()
+    return run
+
+
+def indirect_e2e(keys=E2E_KEYS):
+    return pytest.mark.parametrize("e2e_run", keys, indirect=True, ids=[f"{s}-{e}" for s, e in keys])
+
+
+@indirect_e2e()
+def test_run_folder_name(e2e_run):
+    folder = run_dir(e2e_run)
+    env_id = flag_value(e2e_run.args, "--env-id")
+    seed = flag_value(e2e_run.args, "--seed")
+    m = re.fullmatch(rf"{re.escape(env_id)}__{re.escape(e2e_run.script)}__{seed}__(\d+)", folder.name)
+    assert m, folder.name
+    assert int(e2e_run.started) - 1 <= int(m.group(1)) <= e2e_run.finished + 1
+
+
+@indirect_e2e()
+def test_config_json_records_all_args(e2e_run):
+    config = json.loads((run_dir(e2e_run) / "config.json").read_text())
+    defaults = load(e2e_run.script).Args()
+    args = e2e_run.args
+    for field in dataclasses.fields(defaults):
+        assert field.name in config, field.name
+        expected = expected_value(args, field.name, getattr(defaults, field.name))
+        assert config[field.name] == expected, (field.name, config[field.name], expected)
+
+
+@indirect_e2e()
+def test_progress_csv(e2e_run):
+    columns, rows = read_csv(run_dir(e2e_run) / "progress.csv")
+    expected = PROGRESS_COLUMNS | (PER_PROGRESS_COLUMNS if e2e_run.script in PER_SCRIPTS else set())
+    assert expected <= set(columns), expected - set(columns)
+    assert len(rows) >= 1
+    total = int(flag_value(e2e_run.args, "--total-timesteps"))
+    learning_starts = int(flag_value(e2e_run.args, "--learning-starts"))
+    env_id = flag_value(e2e_run.args, "--env-id")
+    max_steps = gym.spec(env_id).max_episode_steps
+    step, ret, length = column(rows, "global_step"), column(rows, "episodic_return"), column(rows, "episodic_length")
+    # one row per finished episode, in order: the global step advances by each episode's length
+    offset = step - np.cumsum(length)
+    assert np.all(offset == offset[0]) and offset[0] in (-1, 0), (step, length)
+    assert np.all(length >= 1) and length.sum() <= total
+    if env_id == "Pendulum-v1":
+        assert np.all(length == max_steps)  # Pendulum only ends by its time limit
+        assert np.all((ret <= 0) & (ret >= -max_steps * PENDULUM_MAX_COST)), ret
+    else:  # InvertedPendulum: reward 1 for every step but the terminating one
+        terminated = length < max_steps
+        np.testing.assert_array_equal(ret, np.where(terminated, length - 1, length))
+    assert np.all(column(rows, "sps") > 0)
+    learning = step > learning_starts
+    assert learning.any(), "test design: no episode finished after learning started"
+    qf_loss, actor_loss = column(rows, "qf_loss")[learning], column(rows, "actor_loss")[learning]
+    assert np.all(np.isfinite(qf_loss) & (qf_loss >= 0)), qf_loss
+    assert np.all(np.isfinite(actor_loss)), actor_loss
+    if e2e_run.script in PER_SCRIPTS:
+        beta0 = float(flag_value(e2e_run.args, "--beta0")) if "--beta0" in e2e_run.args else None
+        beta0 = PER_DEFAULTS[e2e_run.script]["beta0"] if beta0 is None else beta0
+        beta = column(rows, "beta")
+        assert np.all((beta >= beta0) & (beta <= 1)), beta
+        assert np.all(np.diff(beta) >= 0), beta
+        mean_weight = column(rows, "mean_weight")[learning]
+        assert np.all((mean_weight > 0) & (mean_weight <= 1)), mean_weight
+
+
+@indirect_e2e()
+def test_eval_csv(e2e_run):
+    columns, rows = read_csv(run_dir(e2e_run) / "eval.csv")
+    assert EVAL_COLUMNS <= set(columns), EVAL_COLUMNS - set(columns)
+    total = int(flag_value(e2e_run.args, "--total-timesteps"))
+    every = int(flag_value(e2e_run.args, "--eval-every"))
+    env_id = flag_value(e2e_run.args, "--env-id")
+    max_steps = gym.spec(env_id).max_episode_steps
+    # a row for each eval before the end, plus one at the end
+    assert len(rows) >= (total - 1) // every + 1, rows
+    step = column(rows, "global_step")
+    assert np.all(np.diff(step) >= 0) and step[-1] >= total - 1, step
+    mean, std = column(rows, "eval_return_mean"), column(rows, "eval_return_std")
+    assert np.all(std == 0), std  # --eval-episodes 1: the spread of one return is 0
+    if env_id == "Pendulum-v1":
+        assert np.all((mean <= 0) & (mean >= -max_steps * PENDULUM_MAX_COST)), mean
+    else:
+        assert np.all((mean >= 0) & (mean <= max_steps) & (mean == np.round(mean))), mean
+
+
+def build_networks(module, env_id):
+    """The script's Actor and QNetwork for env_id (constructed like the script does)."""
+    env = module.make_env(env_id, 0)
+    actor, qf = module.Actor(env), module.QNetwork(env)
+    env.close()
+    return actor, qf
+
+
+@indirect_e2e([(s, "pendulum") for s in SCRIPTS])
+def test_saved_model_loads_into_the_networks(e2e_run):
+    state = torch.load(run_dir(e2e_run) / "model.pt", weights_only=True)
+    assert set(state) >= {"actor", "qf"}
+    actor, qf = build_networks(load(e2e_run.script), flag_value(e2e_run.args, "--env-id"))
+    actor.load_state_dict(state["actor"])
+    qf.load_state_dict(state["qf"])
+    for net, saved in ((actor, state["actor"]), (qf, state["qf"])):
+        for name, tensor in net.state_dict().items():
+            torch.testing.assert_close(tensor, saved[name], rtol=0, atol=0)
+
+
+@indirect_e2e([(s, "inverted") for s in SCRIPTS])
+def test_no_model_without_save_model(e2e_run):
+    assert not (run_dir(e2e_run) / "model.pt").exists()
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_same_seed_same_returns(script, e2e_results):
+    first, second = e2e_results[(script, "inverted", 0)], e2e_results[(script, "inverted", 1)]
+    for run in (first, second):
+        assert run.returncode == 0, run.describe()
+    _, rows_a = read_csv(run_dir(first) / "progress.csv")
+    _, rows_b = read_csv(run_dir(second) / "progress.csv")
+    assert len(rows_a) >= 2, "test design: too few episodes to compare"
+    assert [r["episodic_return"] for r in rows_a] == [r["episodic_return"] for r in rows_b]
+
+
+# --------------------------------------------------------------------------- truncation vs termination
+
+TINY_ARGS = ["--env-id", tiny_env.ENV_ID, "--total-timesteps", "60", "--learning-starts", "20",
+             "--batch-size", "4", "--buffer-size", "100", "--eval-every", "1000", "--eval-episodes", "1",
+             "--no-capture-video", "--no-save-model"]  # fmt: skip
+
+
+@pytest.fixture(scope="module", params=SCRIPTS)
+def tiny_run(request, tmp_path_factory):
+    """Run a script in-process on TinyChain-v0; returns (its globals, the args)."""
+    cwd = tmp_path_factory.mktemp(f"tiny-{request.param}")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(cwd)
+        mp.setattr(sys, "argv", [str(script_path(request.param)), *TINY_ARGS])
+        mp.setenv("OMP_NUM_THREADS", "1")
+        threads = torch.get_num_threads()
+        try:
+            result = runpy.run_path(str(script_path(request.param)), run_name="__main__")
+        finally:
+            torch.set_num_threads(threads)
+            torch.use_deterministic_algorithms(False)
+    return result
+
+
+def stored_transitions(rb):
+    n = len(rb)
+    obs = np.asarray(rb.observations[:n], dtype=np.float64)
+    actions = np.asarray(rb.actions[:n], dtype=np.float64)
+    rewards = np.asarray(rb.rewards, dtype=np.float64).reshape(-1)[:n]
+    next_obs = np.asarray(rb.next_observations[:n], dtype=np.float64)
+    terminations = np.asarray(rb.terminations).reshape(-1)[:n].astype(bool)
+    return obs, actions, rewards, next_obs, terminations
+
+
+def test_tiny_run_stores_every_step(tiny_run):
+    rb = tiny_run["rb"]
+    total = int(flag_value(TINY_ARGS, "--total-timesteps"))
+    assert len(rb) == total  # buffer larger than the run: nothing overwritten
+    obs, _, _, next_obs, _ = stored_transitions(rb)
+    episode, t = obs[:, 0], obs[:, 1]
+    # consecutive slots: the same episode continues, or a new one starts at t = 0
+    ends = next_obs[:-1, 1] == np.array([tiny_env.episode_end_t(int(e)) for e in episode[:-1]])
+    continues = ~ends
+    np.testing.assert_array_equal(obs[1:][continues], next_obs[:-1][continues])
+    assert np.all(t[1:][ends] == 0) and np.all(episode[1:][ends] > episode[:-1][ends])
+    assert t[0] == 0
+
+
+def test_tiny_run_next_observations_are_never_reset_observations(tiny_run):
+    obs, actions, rewards, next_obs, _ = stored_transitions(tiny_run["rb"])
+    np.testing.assert_array_equal(next_obs[:, 0], obs[:, 0])
+    np.testing.assert_array_equal(next_obs[:, 1], obs[:, 1] + 1)
+    end_t = np.array([tiny_env.episode_end_t(int(e)) for e in obs[:, 0]])
+    assert np.all(next_obs[:, 1] <= end_t)
+    # the stored reward belongs to the stored action and next observation
+    expected = next_obs[:, 1] + tiny_env.REWARD_ACTION_SCALE * np.clip(actions[:, 0], -1, 1)
+    np.testing.assert_allclose(rewards, expected, rtol=1e-6)
+
+
+def test_tiny_run_terminations_only_at_real_terminations(tiny_run):
+    obs, _, _, next_obs, terminations = stored_transitions(tiny_run["rb"])
+    even = obs[:, 0] % 2 == 0
+    terminal = even & (next_obs[:, 1] == tiny_env.TERMINATE_AT)
+    truncated = ~even & (next_obs[:, 1] == tiny_env.MAX_EPISODE_STEPS)
+    assert terminal.sum() >= 2 and truncated.sum() >= 2, "test design: too few episode ends"
+    np.testing.assert_array_equal(terminations, terminal)
+    assert not terminations[truncated].any()
