@@ -133,10 +133,12 @@ def parse_args(argv=None) -> Args:
     return args
 
 
-def make_env(env_id, seed, video_folder=None):
+def make_env(env_id, seed, video_folder=None, video_every=1):
+    """The environment; with video_folder, every video_every-th episode is recorded."""
     env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
-        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda _: True)
+        trigger = lambda episode: episode % video_every == 0  # noqa: E731
+        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=trigger)
     env.action_space.seed(seed)
     return env
 
@@ -348,7 +350,7 @@ if __name__ == "__main__":
 
     env = make_env(args.env_id, args.seed)
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
-    eval_env = make_env(args.env_id, args.seed + 1, video_folder)
+    eval_env = make_env(args.env_id, args.seed + 1, video_folder, args.eval_episodes)
     eval_env.reset(seed=args.seed + 1)  # seeds the evaluation episodes once
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     action_low, action_high = env.action_space.low, env.action_space.high
