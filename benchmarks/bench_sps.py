@@ -1,0 +1,167 @@
+"""Steps per second of the three scripts on Hopper-v5, and what prioritized replay costs.
+
+    python benchmarks/bench_sps.py            # about 10 minutes on 2 cores
+    python benchmarks/bench_sps.py --quick    # one round, shorter runs
+
+Three measurements, all in this one run, so that their ratios share the machine's state:
+
+1. End to end: each script as a subprocess for `learning_starts + steps` steps, at the paper's
+   defaults and at buffer 1e6 / batch 256. Steady-state SPS comes from two rows of progress.csv
+   after learning has started (its `sps` column is a running average, so the wall time at a row is
+   global_step / sps). The scripts alternate, round after round, and each one's median is kept.
+2. The floor: a bare PyTorch loop of the same networks and update on random tensors (no
+   environment, no replay), the least a training step can cost here.
+3. Replay at a full buffer. A short end-to-end run never fills a 1e6 buffer, and the rank-based
+   structure's cost grows with the number stored. So each buffer is also filled to capacity with
+   random transitions and timed in-process on what a step asks of it: add one transition, sample a
+   batch, update its priorities. Its cost above uniform's, added to uniform's measured time per
+   step, gives the projected PER / uniform ratio at a full buffer.
+"""
+
+import argparse
+import csv
+import glob
+import importlib
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
+ENV_ID = "Hopper-v5"
+OBS_DIM, ACTION_DIM = 11, 3  # Hopper-v5
+
+
+def steady_sps(progress_csv, after_step):
+    """SPS between the first row past after_step and the last row."""
+    with open(progress_csv) as f:
+        rows = [(int(r["global_step"]), float(r["sps"])) for r in csv.DictReader(f)]
+    rows = [row for row in rows if row[0] > after_step]
+    (s1, sps1), (s2, sps2) = rows[0], rows[-1]
+    return (s2 - s1) / (s2 / sps2 - s1 / sps1)
+
+
+def run_script(script, flags, learning_starts, steps, threads):
+    with tempfile.TemporaryDirectory() as runs_dir:
+        command = [sys.executable, os.path.join(ROOT, f"{script}.py"), "--env-id", ENV_ID]
+        command += ["--total-timesteps", str(learning_starts + steps), "--runs-dir", runs_dir]
+        command += ["--learning-starts", str(learning_starts), "--eval-every", "10000000"]
+        command += ["--eval-episodes", "1", "--threads", str(threads)] + flags
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        (progress,) = glob.glob(os.path.join(runs_dir, "*", "progress.csv"))
+        return steady_sps(progress, learning_starts + 200)  # skip the first updates' warm-up
+
+
+def floor_step_time(batch_size, threads, steps=1000):
+    """Seconds per update of a bare loop: the same networks and losses, random tensors."""
+    torch.set_num_threads(threads)
+    ddpg = importlib.import_module("ddpg_uniform")
+    actor = ddpg.Actor(OBS_DIM, -np.ones(ACTION_DIM), np.ones(ACTION_DIM))
+    qf = ddpg.QNetwork(OBS_DIM, ACTION_DIM)
+    actor_target, qf_target = ddpg.copy.deepcopy(actor), ddpg.copy.deepcopy(qf)
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=1e-4)
+    qf_optimizer = torch.optim.Adam(qf.parameters(), lr=1e-3, weight_decay=0.02)
+    obs, next_obs = torch.randn(batch_size, OBS_DIM), torch.randn(batch_size, OBS_DIM)
+    actions, rewards = torch.rand(batch_size, ACTION_DIM) * 2 - 1, torch.randn(batch_size)
+
+    def update():
+        with torch.no_grad():
+            target_q = rewards + 0.99 * qf_target(next_obs, actor_target(next_obs))
+        qf_loss = (target_q - qf(obs, actions)).pow(2).mean()
+        qf_optimizer.zero_grad()
+        qf_loss.backward()
+        qf_optimizer.step()
+        actor_loss = -qf(obs, actor(obs)).mean()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+        with torch.no_grad():
+            for online, target in ((actor, actor_target), (qf, qf_target)):
+                for p, p_target in zip(online.parameters(), target.parameters()):
+                    p_target.lerp_(p, 0.01)
+
+    for _ in range(100):
+        update()
+    start = time.perf_counter()
+    for _ in range(steps):
+        update()
+    return (time.perf_counter() - start) / steps
+
+
+def replay_step_time(script, buffer_size, batch_size, steps=2000):
+    """Seconds per step spent in the replay buffer of a full buffer: add, sample, update."""
+    module = importlib.import_module(script)
+    rb = module.ReplayBuffer(buffer_size, OBS_DIM, ACTION_DIM, seed=0)
+    rng = np.random.default_rng(0)
+    rb.observations[:] = rng.standard_normal(rb.observations.shape)
+    rb.next_observations[:] = rng.standard_normal(rb.next_observations.shape)
+    rb.pos, rb.full = 0, True
+    prioritized = hasattr(rb, "update_priorities")
+    if prioritized:  # every slot gets a priority, as after a long run
+        rb.update_priorities(np.arange(buffer_size), rng.standard_normal(buffer_size))
+    transition = (np.zeros(OBS_DIM), np.zeros(ACTION_DIM), 0.0, np.zeros(OBS_DIM), False)
+    td_errors = torch.randn(steps, batch_size)
+
+    def step(i):
+        rb.add(*transition)
+        if prioritized:
+            batch, weights, indices = rb.sample(batch_size, 0.5)
+            rb.update_priorities(indices, td_errors[i])
+        else:
+            rb.sample(batch_size)
+
+    for i in range(200):
+        step(i)
+    start = time.perf_counter()
+    for i in range(steps):
+        step(i)
+    return (time.perf_counter() - start) / steps
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one round of shorter runs")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads of every run")
+    args = parser.parse_args()
+    rounds, steps = (1, 1500) if args.quick else (3, 3000)
+    configs = {
+        "defaults (buffer 1e4, batch 32)": ([], 10_000, 32),
+        "buffer 1e6, batch 256": (["--buffer-size", "1000000", "--batch-size", "256"], 1_000_000, 256),
+    }
+    learning_starts = 640
+    print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
+    for name, (flags, buffer_size, batch_size) in configs.items():
+        sps = {script: [] for script in SCRIPTS}
+        for _ in range(rounds):
+            for script in SCRIPTS:  # alternate, so drift in the machine hits all three alike
+                sps[script].append(run_script(script, flags, learning_starts, steps, args.threads))
+        median = {script: statistics.median(values) for script, values in sps.items()}
+        floor = floor_step_time(batch_size, args.threads)
+        replay = {script: replay_step_time(script, buffer_size, batch_size) for script in SCRIPTS}
+        uniform_step = 1 / median["ddpg_uniform"]
+        print(f"\n{name}: {rounds} rounds of {steps} steps after {learning_starts}")
+        print(f"  floor (bare update loop): {floor * 1e3:.2f} ms per step")
+        header = "script", "SPS", "ms/step", "x floor", "PER/uniform", "full-buffer replay ms"
+        print("  {:<24}{:>8}{:>9}{:>9}{:>13}{:>23}".format(*header))
+        for script in SCRIPTS:
+            step = 1 / median[script]
+            ratio = median[script] / median["ddpg_uniform"]
+            print(
+                f"  {script:<24}{median[script]:8.1f}{step * 1e3:9.2f}{step / floor:9.2f}"
+                f"{ratio:13.3f}{replay[script] * 1e3:23.3f}"
+            )
+        for script in SCRIPTS[1:]:
+            extra = replay[script] - replay["ddpg_uniform"]
+            projected = uniform_step / (uniform_step + extra)
+            print(f"  projected {script} / uniform at a full buffer: {projected:.3f}")
+
+
+if __name__ == "__main__":
+    main()
