@@ -134,8 +134,9 @@ def parse_args(argv=None) -> Args:
 
 
 def make_env(env_id, seed, video_folder=None, video_every=1):
-    """The environment; with video_folder, every video_every-th episode is recorded."""
+    """A seeded environment; with video_folder, every video_every-th episode is recorded."""
     env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
+    env.reset(seed=seed)  # seeds the episodes to come; later resets continue its generator
     if video_folder:
         trigger = lambda episode: episode % video_every == 0  # noqa: E731
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=trigger)
@@ -351,7 +352,6 @@ if __name__ == "__main__":
     env = make_env(args.env_id, args.seed)
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
     eval_env = make_env(args.env_id, args.seed + 1, video_folder, args.eval_episodes)
-    eval_env.reset(seed=args.seed + 1)  # seeds the evaluation episodes once
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     action_low, action_high = env.action_space.low, env.action_space.high
 
@@ -398,7 +398,7 @@ if __name__ == "__main__":
             }
         )
 
-    obs, _ = env.reset(seed=args.seed)
+    obs, _ = env.reset()
     noise.reset()
     episode_return, episode_length, last = 0.0, 0, {}
     start_time = time.time()
@@ -438,7 +438,7 @@ if __name__ == "__main__":
         else:
             obs = next_obs
 
-        if len(rb) >= args.learning_starts:
+        if global_step + 1 >= args.learning_starts:  # global_step + 1 transitions stored so far
             # PER-BEGIN: a prioritized batch comes with its importance-sampling weights and slots
             batch, weights, indices = rb.sample(args.batch_size, beta)
             # PER-END
