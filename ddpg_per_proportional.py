@@ -47,11 +47,12 @@ import torch.nn as nn
 import torch.nn.functional as F
 from tqdm import tqdm
 
+
 # PER-BEGIN: the priority structure, the one module the scripts share
 from sumtree import SumTree
+
+
 # PER-END
-
-
 def arg(default, help):
     """A hyperparameter: its default and its line in --help."""
     return field(default=default, metadata={"help": help})

@@ -6,6 +6,7 @@ PER variants: sample(B, beta) -> (batch, weights, indices), update_priorities, p
 The PER tests compare the buffers with ``PriorityModel``, a direct transcription of
 the specification (priorities, running maximum, rank / proportional probabilities).
 """
+
 import importlib
 import math
 
@@ -150,7 +151,10 @@ def make_per(script, capacity, n_added, seed=0, **options):
     """A PER buffer with n_added transitions and its PriorityModel twin."""
     rb = make_buffer(script, capacity, seed=seed, **options)
     model = PriorityModel(
-        script, capacity, options.get("alpha", DEFAULT_ALPHA[script]), options.get("eps", DEFAULT_EPS)
+        script,
+        capacity,
+        options.get("alpha", DEFAULT_ALPHA[script]),
+        options.get("eps", DEFAULT_EPS),
     )
     fill(rb, n_added)
     model.add(n_added)
@@ -160,7 +164,9 @@ def make_per(script, capacity, n_added, seed=0, **options):
 def update_both(rb, model, indices, td_errors, as_torch=False):
     indices = np.asarray(indices, dtype=np.int64)
     td_errors = np.asarray(td_errors, dtype=np.float64)
-    rb.update_priorities(indices, torch.tensor(td_errors, dtype=torch.float32) if as_torch else td_errors)
+    rb.update_priorities(
+        indices, torch.tensor(td_errors, dtype=torch.float32) if as_torch else td_errors
+    )
     # the buffer may store float32: model the value it was actually given
     model.update(indices, td_errors.astype(np.float32) if as_torch else td_errors)
 
@@ -274,7 +280,9 @@ def test_same_seed_same_samples_other_seed_other_samples(script):
     def sample_observations(seed):
         rb = make_buffer(script, 50, seed=seed)
         fill(rb, 50)
-        return np.concatenate([draw(rb, script, 32)[0].observations.numpy()[:, 0] for _ in range(3)])
+        return np.concatenate(
+            [draw(rb, script, 32)[0].observations.numpy()[:, 0] for _ in range(3)]
+        )
 
     np.testing.assert_array_equal(sample_observations(11), sample_observations(11))
     assert not np.array_equal(sample_observations(11), sample_observations(12))
@@ -389,7 +397,7 @@ def test_alpha_zero_gives_uniform_probabilities_and_unit_weights(per_script):
 
 @pytest.mark.parametrize("beta", [0.0, 0.4, 0.75, 1.0])
 def test_importance_weights_follow_the_formula(per_script, beta):
-    capacity, n = 64, 30  # partly filled: N in the formula is len(rb), not the capacity
+    capacity, n = 64, 30  # partly filled (N cancels in the normalised weights, so it is untestable)
     rb, model = make_per(per_script, capacity, n, alpha=0.9, seed=2)
     update_both(rb, model, np.arange(n), np.random.default_rng(4).exponential(1.0, size=n))
     probs = np.asarray(rb.probabilities(), dtype=np.float64)
@@ -406,7 +414,9 @@ def test_sampling_frequencies_match_probabilities(per_script):
     rb, model = make_per(per_script, capacity, n, seed=9)
     update_both(rb, model, np.arange(n), np.random.default_rng(3).uniform(0.1, 3.0, size=n))
     assert_probabilities(rb, model)
-    counts = np.bincount(sampled_indices(rb, per_script, n_batches, batch_size).ravel(), minlength=n)
+    counts = np.bincount(
+        sampled_indices(rb, per_script, n_batches, batch_size).ravel(), minlength=n
+    )
     assert counts.shape == (n,)  # nothing outside the filled part
     assert chi_square_p(counts, model.probabilities()) > P_THRESHOLD
 

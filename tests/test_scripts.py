@@ -7,9 +7,11 @@
 * same seed twice gives the same episodic returns
 * truncation vs termination in the stored transitions (in-process, TinyChain-v0)
 
-The subprocess runs are started by module-scoped fixtures, two at a time (2 CPU cores),
-so each program is run once and checked by several tests.
+Every program run is made once by a module-scoped fixture and checked by several tests.
+The end-to-end runs are real subprocesses (two at a time); the quick-exit runs (--help,
+bad input) share one torch import through a forking driver (see FORK_DRIVER).
 """
+
 import csv
 import dataclasses
 import importlib
@@ -39,7 +41,7 @@ PROPORTIONAL = "ddpg_per_proportional"
 RANK = "ddpg_per_rank"
 SCRIPTS = [UNIFORM, PROPORTIONAL, RANK]
 PER_SCRIPTS = [PROPORTIONAL, RANK]
-WORKERS = 2  # parallel subprocesses
+WORKERS = 2  # parallel subprocesses (this machine has 2 cores)
 P_THRESHOLD = 1e-3
 
 COMMON_DEFAULTS = {
@@ -62,13 +64,24 @@ COMMON_FLAGS = [
     "--eval-episodes", "--capture-video", "--no-capture-video", "--save-model",
     "--no-save-model", "--cuda", "--no-cuda", "--torch-deterministic", "--runs-dir", "--threads",
 ]  # fmt: skip
-EXTRA_FLAGS = {UNIFORM: [], RANK: ["--alpha", "--beta0"], PROPORTIONAL: ["--alpha", "--beta0", "--eps"]}
+EXTRA_FLAGS = {
+    UNIFORM: [],
+    RANK: ["--alpha", "--beta0"],
+    PROPORTIONAL: ["--alpha", "--beta0", "--eps"],
+}
 
-PROGRESS_COLUMNS = {"global_step", "episodic_return", "episodic_length", "sps", "qf_loss", "actor_loss"}
+PROGRESS_COLUMNS = {
+    "global_step",
+    "episodic_return",
+    "episodic_length",
+    "sps",
+    "qf_loss",
+    "actor_loss",
+}
 PER_PROGRESS_COLUMNS = {"beta", "mean_weight"}
 EVAL_COLUMNS = {"global_step", "eval_return_mean", "eval_return_std"}
 
-# Pendulum-v1: cost per step = th^2 + 0.1*thdot^2 + 0.001*u^2 with |th| <= pi, |thdot| <= 8, |u| <= 2
+# Pendulum-v1: cost per step = th^2 + 0.1*thdot^2 + 0.001*u^2, |th| <= pi, |thdot| <= 8, |u| <= 2
 PENDULUM_MAX_COST = math.pi**2 + 0.1 * 8**2 + 0.001 * 2**2
 
 
@@ -89,7 +102,9 @@ def field_name(flag):
 
 def subprocess_env():
     env = dict(os.environ)
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1")
+    env.update(
+        OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1"
+    )
     return env
 
 
@@ -109,7 +124,8 @@ class Run:
     def describe(self):
         return (
             f"{self.script} {' '.join(self.args)} (cwd {self.cwd}) -> rc {self.returncode}\n"
-            f"--- stdout (tail) ---\n{self.stdout[-3000:]}\n--- stderr (tail) ---\n{self.stderr[-3000:]}"
+            f"--- stdout (tail) ---\n{self.stdout[-3000:]}\n"
+            f"--- stderr (tail) ---\n{self.stderr[-3000:]}"
         )
 
 
@@ -121,12 +137,102 @@ def run_script(script, args, cwd, timeout=300):
         [sys.executable, str(script_path(script)), *args],
         cwd=cwd, env=subprocess_env(), capture_output=True, text=True, timeout=timeout,
     )  # fmt: skip
-    return Run(script, list(args), cwd, proc.returncode, proc.stdout, proc.stderr, started, time.time())
+    return Run(
+        script, list(args), cwd, proc.returncode, proc.stdout, proc.stderr, started, time.time()
+    )
+
+
+# Runs many short-lived script invocations (--help, bad input) for the price of one torch
+# import: a driver process imports the heavy libraries once, then forks a child per job,
+# and each child runs the script as `python SCRIPT ARGS...` would (cwd, argv, sys.path[0],
+# fds 1 and 2 redirected, exit status). What importing the scripts writes is checked on its
+# own by test_import_has_no_side_effects, with a fresh interpreter.
+FORK_DRIVER = r"""
+import json, os, runpy, sys, traceback
+import gymnasium, numpy, torch, tqdm  # the expensive imports, once
+
+def run(job):
+    os.chdir(job["cwd"])
+    sys.argv = [job["script"], *job["args"]]
+    sys.path.insert(0, os.path.dirname(job["script"]))
+    for fd, path in ((1, job["stdout"]), (2, job["stderr"])):
+        os.dup2(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), fd)
+    try:
+        runpy.run_path(job["script"], run_name="__main__")
+        code = 0
+    except SystemExit as e:  # what the interpreter does with sys.exit(code)
+        if e.code is None or isinstance(e.code, int):
+            code = e.code or 0
+        else:
+            print(e.code, file=sys.stderr)
+            code = 1
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+codes = []
+for job in json.load(sys.stdin):
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        run(job)
+    codes.append(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]))
+print(json.dumps(codes))
+"""
+
+
+def run_scripts_forked(jobs, timeout=300):
+    """jobs: dict key -> (script, args, cwd); returns dict key -> Run (see FORK_DRIVER)."""
+    specs = []
+    for script, args, cwd in jobs.values():
+        cwd = Path(cwd)
+        cwd.mkdir(parents=True, exist_ok=True)
+        out_dir = Path(str(cwd) + "-io")  # beside cwd, so that cwd only holds what the script made
+        out_dir.mkdir()
+        specs.append(
+            {
+                "script": str(script_path(script)),
+                "args": list(args),
+                "cwd": str(cwd),
+                "stdout": str(out_dir / "stdout"),
+                "stderr": str(out_dir / "stderr"),
+            }
+        )
+    started = time.time()
+    proc = subprocess.run(
+        [sys.executable, "-c", FORK_DRIVER], input=json.dumps(specs),
+        env=subprocess_env(), capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    codes = json.loads(proc.stdout.splitlines()[-1])
+    finished = time.time()
+    return {
+        key: Run(
+            script,
+            list(args),
+            Path(spec["cwd"]),
+            code,
+            Path(spec["stdout"]).read_text(),
+            Path(spec["stderr"]).read_text(),
+            started,
+            finished,
+        )
+        for (key, (script, args, _)), spec, code in zip(jobs.items(), specs, codes)
+    }
 
 
 def run_python(code, cwd, timeout=120):
     proc = subprocess.run(
-        [sys.executable, "-c", code], cwd=cwd, env=subprocess_env(), capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-c", code],
+        cwd=cwd,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
     return proc
 
@@ -145,7 +251,9 @@ def read_csv(path):
 
 
 def column(rows, name):
-    return np.array([float(r[name]) if r[name] not in ("", None) else np.nan for r in rows], dtype=np.float64)
+    return np.array(
+        [float(r[name]) if r[name] not in ("", None) else np.nan for r in rows], dtype=np.float64
+    )
 
 
 def run_dir(run):
@@ -215,7 +323,7 @@ def test_import_has_no_side_effects(script, import_results):
     cwd, proc = import_results[script]
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == ""
-    assert "Traceback" not in proc.stderr
+    assert proc.stderr == ""  # would also break the one-line-on-stderr contract of bad input
     assert list(cwd.iterdir()) == []  # no runs/, videos/, files
 
 
@@ -227,7 +335,9 @@ def test_module_interface(script):
         assert callable(getattr(module, name)), name
     assert dataclasses.is_dataclass(module.Args)
     fields = {f.name for f in dataclasses.fields(module.Args)}
-    expected = {field_name(f) for f in COMMON_FLAGS + EXTRA_FLAGS[script] if not f.startswith("--no-")}
+    expected = {
+        field_name(f) for f in COMMON_FLAGS + EXTRA_FLAGS[script] if not f.startswith("--no-")
+    }
     assert expected <= fields, expected - fields
 
 
@@ -241,8 +351,8 @@ def test_args_defaults(script):
 
 @pytest.fixture(scope="module")
 def help_results(tmp_path_factory):
-    return run_all(
-        {s: (lambda s=s: run_script(s, ["--help"], tmp_path_factory.mktemp(f"help-{s}"))) for s in SCRIPTS}
+    return run_scripts_forked(
+        {s: (s, ["--help"], tmp_path_factory.mktemp(f"help-{s}")) for s in SCRIPTS}
     )
 
 
@@ -254,7 +364,8 @@ def test_help_lists_every_flag_with_its_default(script, help_results):
         assert help_chunk(run.stdout, flag) is not None, f"{flag} missing from --help"
     for name, value in {**COMMON_DEFAULTS, **PER_DEFAULTS[script]}.items():
         chunk = help_chunk(run.stdout, "--" + name.replace("_", "-"))
-        assert any(math.isclose(x, value, rel_tol=1e-12) for x in numbers_in(chunk)), (name, value, chunk)
+        shown = numbers_in(chunk)
+        assert any(math.isclose(x, value, rel_tol=1e-12) for x in shown), (name, value, chunk)
     assert not (run.cwd / "runs").exists()
 
 
@@ -266,14 +377,16 @@ def ou_path(script, size, steps, theta, sigma, seed):
     return np.stack([noise.sample() for _ in range(steps)])
 
 
-OU_PARAMS = [(0.15, 0.2), (0.4, 1.3)]  # the defaults, and another pair so defaults can't be baked in
+# (theta, sigma): the defaults, and another pair so that the defaults cannot be baked in
+OU_PARAMS = [(0.15, 0.2), (0.4, 1.3)]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
 @pytest.mark.parametrize("theta,sigma", OU_PARAMS)
 def test_ou_stationary_mean_and_variance(script, theta, sigma):
     size, burn_in = 20000, 150  # (1-theta)^(2*burn_in) is negligible: x is stationary
-    x = ou_path(script, size, burn_in + 1, theta, sigma, seed=1)[-1]  # independent across components
+    path = ou_path(script, size, burn_in + 1, theta, sigma, seed=1)
+    x = path[-1]  # one time step: independent across the components
     variance = sigma**2 / (theta * (2 - theta))
     z = x.mean() / math.sqrt(variance / size)
     assert 2 * stats.norm.sf(abs(z)) > P_THRESHOLD, z
@@ -316,7 +429,7 @@ def test_ou_reset_returns_state_to_zero(script):
     ya, yb = a.sample(), b.sample()
     assert ya.shape == (size,)
     np.testing.assert_allclose(yb - ya, (1 - theta) * xb, rtol=1e-6, atol=1e-6)
-    # and the first sample after reset is N(0, sigma^2), not the stationary N(0, sigma^2/(theta(2-theta)))
+    # the first sample after reset is N(0, sigma^2), not stationary N(0, sigma^2/(theta(2-theta)))
     big = module.OUNoise(20000, theta=theta, sigma=sigma, rng=np.random.default_rng(6))
     for _ in range(30):
         big.sample()
@@ -339,14 +452,19 @@ def test_ou_same_seed_same_sequence(script):
 # --------------------------------------------------------------------------- bad input
 
 # A valid, tiny run; each bad case appends flags that override it (the last occurrence wins).
-BAD_BASE = ["--env-id", "Pendulum-v1", "--total-timesteps", "40", "--learning-starts", "10",
-            "--eval-every", "1000", "--eval-episodes", "1", "--no-capture-video", "--no-save-model"]  # fmt: skip
+BAD_BASE = (
+    "--env-id Pendulum-v1 --total-timesteps 40 --learning-starts 64 --eval-every 1000"
+    " --eval-episodes 1 --no-capture-video --no-save-model"
+).split()
 COMMON_BAD = {
     # case: (extra flags, the one-line message must contain one of these, case-insensitive)
     "non-box-action-space": (["--env-id", "CartPole-v1"], ["Box"]),
     "unknown-env": (["--env-id", "NoSuchEnv-v0"], ["NoSuchEnv-v0"]),
     "batch-size-zero": (["--batch-size", "0"], ["batch-size", "batch_size"]),
-    "buffer-smaller-than-batch": (["--buffer-size", "16", "--batch-size", "32"], ["buffer-size", "buffer_size"]),
+    "buffer-smaller-than-batch": (
+        ["--buffer-size", "16", "--batch-size", "32"],
+        ["buffer-size", "buffer_size"],
+    ),
     "gamma-above-one": (["--gamma", "1.5"], ["gamma"]),
     "total-timesteps-zero": (["--total-timesteps", "0"], ["total-timesteps", "total_timesteps"]),
     "unparseable-batch-size": (["--batch-size", "abc"], ["batch-size", "batch_size"]),
@@ -355,16 +473,20 @@ PER_BAD = {
     "alpha-negative": (["--alpha", "-0.1"], ["alpha"]),
     "beta0-above-one": (["--beta0", "1.5"], ["beta0"]),
 }
-BAD_CASES = [(s, c) for s in SCRIPTS for c in COMMON_BAD] + [(s, c) for s in PER_SCRIPTS for c in PER_BAD]
+BAD_CASES = [(s, c) for s in SCRIPTS for c in COMMON_BAD] + [
+    (s, c) for s in PER_SCRIPTS for c in PER_BAD
+]
 
 
 @pytest.fixture(scope="module")
 def bad_input_results(tmp_path_factory):
-    def job(script, case):
-        extra, _ = {**COMMON_BAD, **PER_BAD}[case]
-        return run_script(script, BAD_BASE + extra, tmp_path_factory.mktemp(f"bad-{script}-{case}"), timeout=120)
-
-    return run_all({(s, c): (lambda s=s, c=c: job(s, c)) for s, c in BAD_CASES})
+    cases = {**COMMON_BAD, **PER_BAD}
+    return run_scripts_forked(
+        {
+            (s, c): (s, BAD_BASE + cases[c][0], tmp_path_factory.mktemp(f"bad-{s}-{c}"))
+            for s, c in BAD_CASES
+        }
+    )
 
 
 @pytest.mark.parametrize("script,case", BAD_CASES)
@@ -381,15 +503,21 @@ def test_bad_input_exits_2_with_one_line(script, case, bad_input_results):
 
 # --------------------------------------------------------------------------- end to end
 
-E2E_COMMON = ["--total-timesteps", "300", "--learning-starts", "100", "--eval-episodes", "1",
-              "--no-capture-video", "--no-cuda", "--torch-deterministic", "--threads", "1"]  # fmt: skip
-PENDULUM_ARGS = ["--env-id", "Pendulum-v1", "--seed", "1", "--eval-every", "200", "--save-model"]
+E2E_COMMON = (
+    "--total-timesteps 300 --learning-starts 100 --eval-episodes 1 --no-capture-video --no-cuda"
+    " --torch-deterministic --threads 1"
+).split()
+PENDULUM_ARGS = "--env-id Pendulum-v1 --seed 1 --eval-every 200 --save-model".split()
 # non-default hyperparameters, to check that config.json records the flags
-INVERTED_ARGS = ["--env-id", "InvertedPendulum-v5", "--seed", "3", "--eval-every", "150", "--no-save-model",
-                 "--gamma", "0.98", "--tau", "0.02", "--actor-lr", "0.0003", "--critic-lr", "0.002",
-                 "--buffer-size", "5000", "--batch-size", "16"]  # fmt: skip
-INVERTED_EXTRA = {UNIFORM: [], RANK: ["--alpha", "0.5", "--beta0", "0.3"],
-                  PROPORTIONAL: ["--alpha", "0.5", "--beta0", "0.3", "--eps", "1e-05"]}  # fmt: skip
+INVERTED_ARGS = (
+    "--env-id InvertedPendulum-v5 --seed 3 --eval-every 150 --no-save-model --gamma 0.98"
+    " --tau 0.02 --actor-lr 0.0003 --critic-lr 0.002 --buffer-size 5000 --batch-size 16"
+).split()
+INVERTED_EXTRA = {
+    UNIFORM: [],
+    RANK: "--alpha 0.5 --beta0 0.3".split(),
+    PROPORTIONAL: "--alpha 0.5 --beta0 0.3 --eps 1e-05".split(),
+}
 
 
 def e2e_args(script, env_key):
@@ -399,7 +527,9 @@ def e2e_args(script, env_key):
 
 
 # (script, env, repeat): the InvertedPendulum run is repeated to check determinism
-E2E_RUNS = [(s, env, 0) for s in SCRIPTS for env in ("pendulum", "inverted")] + [(s, "inverted", 1) for s in SCRIPTS]
+E2E_RUNS = [(s, env, 0) for s in SCRIPTS for env in ("pendulum", "inverted")] + [
+    (s, "inverted", 1) for s in SCRIPTS
+]
 E2E_KEYS = [(s, env) for s in SCRIPTS for env in ("pendulum", "inverted")]
 
 
@@ -422,7 +552,9 @@ def e2e_run(request, e2e_results):
 
 
 def indirect_e2e(keys=E2E_KEYS):
-    return pytest.mark.parametrize("e2e_run", keys, indirect=True, ids=[f"{s}-{e}" for s, e in keys])
+    return pytest.mark.parametrize(
+        "e2e_run", keys, indirect=True, ids=[f"{s}-{e}" for s, e in keys]
+    )
 
 
 @indirect_e2e()
@@ -430,7 +562,9 @@ def test_run_folder_name(e2e_run):
     folder = run_dir(e2e_run)
     env_id = flag_value(e2e_run.args, "--env-id")
     seed = flag_value(e2e_run.args, "--seed")
-    m = re.fullmatch(rf"{re.escape(env_id)}__{re.escape(e2e_run.script)}__{seed}__(\d+)", folder.name)
+    m = re.fullmatch(
+        rf"{re.escape(env_id)}__{re.escape(e2e_run.script)}__{seed}__(\d+)", folder.name
+    )
     assert m, folder.name
     assert int(e2e_run.started) - 1 <= int(m.group(1)) <= e2e_run.finished + 1
 
@@ -456,7 +590,8 @@ def test_progress_csv(e2e_run):
     learning_starts = int(flag_value(e2e_run.args, "--learning-starts"))
     env_id = flag_value(e2e_run.args, "--env-id")
     max_steps = gym.spec(env_id).max_episode_steps
-    step, ret, length = column(rows, "global_step"), column(rows, "episodic_return"), column(rows, "episodic_length")
+    step, length = column(rows, "global_step"), column(rows, "episodic_length")
+    ret = column(rows, "episodic_return")
     # one row per finished episode, in order: the global step advances by each episode's length
     offset = step - np.cumsum(length)
     assert np.all(offset == offset[0]) and offset[0] in (-1, 0), (step, length)
@@ -474,8 +609,7 @@ def test_progress_csv(e2e_run):
     assert np.all(np.isfinite(qf_loss) & (qf_loss >= 0)), qf_loss
     assert np.all(np.isfinite(actor_loss)), actor_loss
     if e2e_run.script in PER_SCRIPTS:
-        beta0 = float(flag_value(e2e_run.args, "--beta0")) if "--beta0" in e2e_run.args else None
-        beta0 = PER_DEFAULTS[e2e_run.script]["beta0"] if beta0 is None else beta0
+        beta0 = expected_value(e2e_run.args, "beta0", PER_DEFAULTS[e2e_run.script]["beta0"])
         beta = column(rows, "beta")
         assert np.all((beta >= beta0) & (beta <= 1)), beta
         assert np.all(np.diff(beta) >= 0), beta
@@ -504,9 +638,11 @@ def test_eval_csv(e2e_run):
 
 
 def build_networks(module, env_id):
-    """The script's Actor and QNetwork for env_id (constructed like the script does)."""
+    """The script's Actor and QNetwork for env_id, constructed as the script does."""
     env = module.make_env(env_id, 0)
-    actor, qf = module.Actor(env), module.QNetwork(env)
+    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    actor = module.Actor(obs_dim, env.action_space.low, env.action_space.high)
+    qf = module.QNetwork(obs_dim, action_dim)
     env.close()
     return actor, qf
 
@@ -516,11 +652,22 @@ def test_saved_model_loads_into_the_networks(e2e_run):
     state = torch.load(run_dir(e2e_run) / "model.pt", weights_only=True)
     assert set(state) >= {"actor", "qf"}
     actor, qf = build_networks(load(e2e_run.script), flag_value(e2e_run.args, "--env-id"))
-    actor.load_state_dict(state["actor"])
+    actor.load_state_dict(state["actor"])  # strict: same keys and shapes
     qf.load_state_dict(state["qf"])
-    for net, saved in ((actor, state["actor"]), (qf, state["qf"])):
-        for name, tensor in net.state_dict().items():
-            torch.testing.assert_close(tensor, saved[name], rtol=0, atol=0)
+    env = gym.make(flag_value(e2e_run.args, "--env-id"))
+    env.observation_space.seed(0)
+    obs = torch.as_tensor(
+        np.stack([env.observation_space.sample() for _ in range(8)]), dtype=torch.float32
+    )
+    low, high = (
+        torch.as_tensor(b, dtype=torch.float32)
+        for b in (env.action_space.low, env.action_space.high)
+    )
+    with torch.no_grad():
+        actions = actor(obs)
+        q = qf(obs, actions)
+    assert torch.all((actions >= low) & (actions <= high))
+    assert torch.all(torch.isfinite(q)) and q.reshape(-1).shape == (8,)
 
 
 @indirect_e2e([(s, "inverted") for s in SCRIPTS])
@@ -539,16 +686,18 @@ def test_same_seed_same_returns(script, e2e_results):
     assert [r["episodic_return"] for r in rows_a] == [r["episodic_return"] for r in rows_b]
 
 
-# --------------------------------------------------------------------------- truncation vs termination
+# ----------------------------------------------------------------- truncation vs termination
 
-TINY_ARGS = ["--env-id", tiny_env.ENV_ID, "--total-timesteps", "60", "--learning-starts", "20",
-             "--batch-size", "4", "--buffer-size", "100", "--eval-every", "1000", "--eval-episodes", "1",
-             "--no-capture-video", "--no-save-model"]  # fmt: skip
+TINY_ARGS = [
+    "--env-id", tiny_env.ENV_ID,
+    *"--total-timesteps 60 --learning-starts 20 --batch-size 4 --buffer-size 100".split(),
+    *"--eval-every 1000 --eval-episodes 1 --no-capture-video --no-save-model".split(),
+]  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=SCRIPTS)
 def tiny_run(request, tmp_path_factory):
-    """Run a script in-process on TinyChain-v0; returns (its globals, the args)."""
+    """Run a script in-process on TinyChain-v0; returns the globals it ends with."""
     cwd = tmp_path_factory.mktemp(f"tiny-{request.param}")
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(cwd)

@@ -11,6 +11,7 @@ Importing this module registers ``TinyChain-v0`` with gymnasium.
   ``TERMINATE_AT``; odd-numbered episodes never terminate and are *truncated* by
   the TimeLimit wrapper after ``MAX_EPISODE_STEPS`` steps.
 """
+
 import gymnasium as gym
 import numpy as np
 
