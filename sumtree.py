@@ -10,6 +10,9 @@ SumTree (proportional PER)
     the left child's sum, otherwise subtract that sum and go right. Update and search cost
     O(log capacity) each. Parents are always recomputed as left + right from fresh children (never
     by adding a delta), so rounding errors cannot accumulate in the root.
+    Every numpy call costs about a microsecond however small its array, so a batch should take
+    few of them: the top 10 levels (1023 nodes) are recomputed whole, one call per level, and
+    searched with one prefix sum over their widest level; only deeper levels go node by node.
 
 RankedPriorities (rank-based PER)
     Samples rank k (1 = largest priority) with probability k^-alpha / sum_j j^-alpha. That
@@ -46,8 +49,8 @@ def _as_update(indices, priorities, capacity):
 
     Nothing is changed before every check has passed. Of repeated indices the last write wins.
     """
-    indices = np.atleast_1d(np.asarray(indices))
-    priorities = np.atleast_1d(np.asarray(priorities, dtype=np.float64))
+    indices = np.array(indices, ndmin=1, copy=None)  # no copy of an array that is already 1-D
+    priorities = np.array(priorities, dtype=np.float64, ndmin=1, copy=None)
     if indices.size and indices.dtype.kind not in "iu":
         raise TypeError(f"indices must be integers, got dtype {indices.dtype}")
     if indices.ndim != 1 or priorities.shape != indices.shape:
@@ -55,15 +58,20 @@ def _as_update(indices, priorities, capacity):
             f"indices and priorities must be 1-D of the same length, got shapes "
             f"{indices.shape} and {priorities.shape}"
         )
-    indices = indices.astype(np.int64)
-    if np.any((indices < 0) | (indices >= capacity)):
+    if indices.size == 0:
+        return indices.astype(np.int64), priorities
+    indices = indices.astype(np.int64, copy=False)
+    if indices.min() < 0 or indices.max() >= capacity:
         raise IndexError(f"indices must lie in [0, {capacity})")
-    if not np.all(np.isfinite(priorities)) or np.any(priorities < 0):
+    if not (priorities.min() >= 0 and priorities.max() < np.inf):  # False for NaN too
         raise ValueError("priorities must be finite and non-negative")
-    # np.unique keeps the first occurrence, so search the reversed arrays to keep the last one.
-    _, last = np.unique(indices[::-1], return_index=True)
-    keep = indices.size - 1 - last
-    return indices[keep], priorities[keep]
+    ordered = np.sort(indices)
+    if (ordered[1:] == ordered[:-1]).any():
+        # np.unique keeps first occurrences, so search the reversed arrays to keep the last ones.
+        _, last = np.unique(indices[::-1], return_index=True)
+        keep = indices.size - 1 - last
+        indices, priorities = indices[keep], priorities[keep]
+    return indices, priorities
 
 
 class SumTree:
@@ -79,6 +87,17 @@ class SumTree:
         self.depth = self.size.bit_length() - 1
         self.tree = np.zeros(2 * self.size)
         self._children = self.tree.reshape(-1, 2)  # row k holds the two children of node k
+        # The top levels are small (at most 2^10 nodes at the widest): `update` recomputes them
+        # whole and `find` crosses them with one prefix-sum search, instead of one numpy step
+        # per level. Only the deeper levels are walked node by node.
+        self.top = min(self.depth, 10)
+        self._prefix = np.zeros((1 << self.top) + 1)  # prefix sums of the nodes at depth `top`
+        self._top_levels = []  # (left children, right children, parents), deepest level first
+        for depth in reversed(range(self.top)):
+            children = self._children[1 << depth : 2 << depth]
+            self._top_levels.append(
+                (children[:, 0], children[:, 1], self.tree[1 << depth : 2 << depth])
+            )
 
     @property
     def total(self) -> float:
@@ -94,10 +113,12 @@ class SumTree:
         indices, priorities = _as_update(indices, priorities, self.capacity)
         nodes = indices + self.size
         self.tree[nodes] = priorities
-        for _ in range(self.depth):
+        for _ in range(self.depth - self.top):  # deep levels: the changed nodes' parents only
             nodes >>= 1  # repeated parents are harmless: each gets the same value
             children = self._children.take(nodes, axis=0)  # take: much faster than [nodes]
             self.tree[nodes] = children[:, 0] + children[:, 1]
+        for left, right, parents in self._top_levels:  # top levels: every node, bottom up
+            np.add(left, right, out=parents)
 
     def find(self, values) -> np.ndarray:
         """For each v, the leaf i with prefix(i) <= v < prefix(i) + p_i (never a zero leaf)."""
@@ -107,8 +128,21 @@ class SumTree:
             raise ValueError("cannot search a tree whose priorities are all zero")
         if not np.all((values >= 0) & (values <= total)):  # also catches NaN
             raise ValueError(f"values must lie in [0, total={total}]")
-        nodes = np.ones(values.shape, dtype=np.int64)
-        for _ in range(self.depth):
+        return self._find(values)
+
+    def _find(self, values):
+        """find without the checks; consumes values."""
+        # Top: node j of depth `top` covers [prefix[j], prefix[j + 1]). side="right" skips the
+        # empty ranges of zero nodes; a v at or rounded past the end takes the last positive node.
+        level, prefix = self.tree[1 << self.top : 2 << self.top], self._prefix
+        np.cumsum(level, out=prefix[1:])
+        j = np.searchsorted(prefix, values, side="right") - 1
+        past_end = j == level.size
+        if past_end.any():
+            j[past_end] = np.flatnonzero(level)[-1]
+        values -= prefix[j]
+        nodes = j + (1 << self.top)
+        for _ in range(self.depth - self.top):
             children = self._children.take(nodes, axis=0)
             left, right = children[:, 0], children[:, 1]
             # A v at (or rounded past) the end of the left sum goes right, unless the right
@@ -125,7 +159,7 @@ class SumTree:
         if total <= 0:
             raise ValueError("cannot sample from a tree whose priorities are all zero")
         values = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
-        return self.find(np.minimum(values, total))  # rounding may push the last one past total
+        return self._find(values)  # a value that rounding pushes past the end is handled there
 
 
 def _keys(priorities, indices):

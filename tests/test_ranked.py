@@ -19,6 +19,11 @@ PROPERTY_SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
 # brute-force reference
 # ----------------------------------------------------------------------------
 
+def item(value):
+    """A single priority from indexing with an int (a 0-d array, a scalar or a 1-element array)."""
+    return np.asarray(value).item()
+
+
 def last_write_wins(indices, priorities):
     """Collapse duplicate indices, keeping the last priority given for each.
 
@@ -312,7 +317,7 @@ def test_ties_are_ordered_by_index():
 def test_priorities_equal_in_float32_are_ties():
     # 1 + 1e-10 > 1 in float64 but rounds to 1.0 in float32: the smaller index must come first
     ranked, ref = build(10, 0.5, [9, 2], [1.0 + 1e-10, 1.0])
-    assert float(ranked[9]) == np.float32(1.0 + 1e-10) == 1.0
+    assert item(ranked[9]) == np.float32(1.0 + 1e-10) == 1.0
     assert ranked.ranks()[2] == 1 and ranked.ranks()[9] == 2
     assert_matches_reference(ranked, ref)
 
@@ -336,7 +341,7 @@ def test_zero_priority_is_still_stored_and_sampled():
 def test_duplicate_indices_last_write_wins():
     ranked, ref = build(6, 0.5, [4, 4, 1, 4], [1.0, 9.0, 5.0, 2.0])
     assert len(ranked) == 2
-    assert float(ranked[4]) == 2.0
+    assert item(ranked[4]) == 2.0
     assert ranked.ranks()[1] == 1 and ranked.ranks()[4] == 2
     assert_matches_reference(ranked, ref)
     rng = np.random.default_rng(16)
@@ -368,7 +373,7 @@ def test_scalar_update_and_item_access():
     ranked.update(2, 1.5)
     ranked.update(np.int64(0), np.float64(3.0))
     assert len(ranked) == 2
-    assert float(ranked[2]) == 1.5 and float(ranked[0]) == 3.0
+    assert item(ranked[2]) == 1.5 and item(ranked[0]) == 3.0
     np.testing.assert_array_equal(ranked.ranks(), [1, 0, 2, 0])
 
 

@@ -16,6 +16,11 @@ PROPERTY_SETTINGS = settings(max_examples=80, deadline=None, derandomize=True)
 # brute-force reference
 # ----------------------------------------------------------------------------
 
+def item(value):
+    """A single priority from indexing with an int (a 0-d array, a scalar or a 1-element array)."""
+    return np.asarray(value).item()
+
+
 def last_write_wins(indices, priorities):
     """Collapse duplicate indices, keeping the last priority given for each.
 
@@ -418,7 +423,7 @@ def test_scalar_update_and_item_access():
     tree = SumTree(5)
     tree.update(3, 2.5)
     tree.update(np.int64(0), np.float64(1.5))
-    assert float(tree[3]) == 2.5 and float(tree[0]) == 1.5 and float(tree[1]) == 0.0
+    assert item(tree[3]) == 2.5 and item(tree[0]) == 1.5 and item(tree[1]) == 0.0
     assert_tree_consistent(tree, np.array([1.5, 0.0, 0.0, 2.5, 0.0]))
 
 
