@@ -364,10 +364,11 @@ if __name__ == "__main__":
     actor = Actor(obs_dim, action_low, action_high).to(device)
     qf = QNetwork(obs_dim, action_dim).to(device)
     actor_target, qf_target = copy.deepcopy(actor), copy.deepcopy(qf)
-    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.actor_lr)
+    # fused: one kernel per parameter for the whole Adam update, not a dozen (see README, speed).
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.actor_lr, fused=True)
     # d/dtheta of critic_l2 * sum(theta^2) is 2 critic_l2 theta: exactly Adam's weight_decay term.
     qf_optimizer = torch.optim.Adam(
-        qf.parameters(), lr=args.critic_lr, weight_decay=2 * args.critic_l2
+        qf.parameters(), lr=args.critic_lr, weight_decay=2 * args.critic_l2, fused=True
     )
     # PER-BEGIN: the buffer takes the prioritization hyperparameters
     rb = ReplayBuffer(
@@ -469,7 +470,7 @@ if __name__ == "__main__":
 
             actor_loss = -qf(batch.observations, actor(batch.observations)).mean()
             actor_optimizer.zero_grad()
-            actor_loss.backward()  # also leaves gradients in qf; its zero_grad clears them
+            actor_loss.backward(inputs=list(actor.parameters()))  # skips the critic's own gradients
             actor_optimizer.step()
 
             with (

@@ -36,7 +36,7 @@ RankedPriorities (rank-based PER)
     entries, plus the O(N) rebuild every ~rebuild_every / B steps; the ranks are exact at every
     call. Memory: about 30 bytes per slot.
 
-    A key packs (priority, index) into one uint64 whose ascending order is rank order: priority
+    A key packs (priority, index) into one int64 whose ascending order is rank order: priority
     descending, ties broken by the smaller index. Priorities are rounded to float32 for that
     (the precision of the TD errors they come from).
 """
@@ -163,24 +163,36 @@ class SumTree:
 
 
 def _keys(priorities, indices):
-    """uint64 keys whose ascending order is descending priority, then ascending index."""
-    bits = (np.asarray(priorities, dtype=np.float32) + np.float32(0)).view(np.uint32)  # -0 -> +0
-    # For non-negative floats the bit pattern grows with the value; flip it to sort descending.
-    return (np.uint64(0x7FFFFFFF) - bits.astype(np.uint64)) << np.uint64(32) | indices.astype(
-        np.uint64
-    )
+    """int64 keys whose ascending order is descending priority, then ascending index.
+
+    priorities: float32, non-negative. For those the bit pattern grows with the value, so
+    (0x7FFFFFFF - bits) shrinks with it; the index fills the low 32 bits.
+    """
+    bits = (priorities + np.float32(0)).view(np.uint32)  # + 0 turns -0.0 into +0.0
+    return (0x7FFFFFFF - bits.astype(np.int64)) << 32 | indices
 
 
 def _index(keys):
-    return (keys & np.uint64(0xFFFFFFFF)).astype(np.int64)
+    return keys & 0xFFFFFFFF
+
+
+def _insert(keys, values, new_keys, new_values):
+    """Merge sorted new_keys (with their values) into sorted keys (with theirs)."""
+    slots = np.searchsorted(keys, new_keys) + np.arange(new_keys.size)
+    old = np.ones(keys.size + new_keys.size, dtype=bool)
+    old[slots] = False
+    merged_keys, merged_values = np.empty(old.size, keys.dtype), np.empty(old.size, values.dtype)
+    merged_keys[slots], merged_keys[old] = new_keys, keys
+    merged_values[slots], merged_values[old] = new_values, values
+    return merged_keys, merged_values
 
 
 class RankedPriorities:
     """Stored indices in order of priority; rank k is drawn with probability k^-alpha / Z."""
 
     def __init__(self, capacity: int, alpha: float, rebuild_every: int | None = None):
-        if int(capacity) != capacity or not 1 <= capacity < 2**32:
-            raise ValueError(f"capacity must be an integer in [1, 2^32), got {capacity}")
+        if int(capacity) != capacity or not 1 <= capacity < 2**31:
+            raise ValueError(f"capacity must be an integer in [1, 2^31), got {capacity}")
         if not (np.isfinite(alpha) and alpha >= 0):
             raise ValueError(f"alpha must be finite and >= 0, got {alpha}")
         self.capacity = int(capacity)
@@ -190,12 +202,13 @@ class RankedPriorities:
         # Z for n stored entries is cumulative[n - 1].
         self.cumulative = np.cumsum(self._rank_weights(np.arange(self.capacity)))
         self.priorities = np.zeros(self.capacity, dtype=np.float32)
+        self.keys = np.zeros(self.capacity, dtype=np.int64)  # current key of each index
         self.stored = np.zeros(self.capacity, dtype=bool)
         self.count = 0
         self.in_log = np.zeros(self.capacity, dtype=bool)  # is the current key in the log?
-        self.snapshot = np.zeros(0, dtype=np.uint64)
+        self.snapshot = np.zeros(0, dtype=np.int64)
         self.stale = np.zeros(0, dtype=np.int64)  # positions in snapshot no longer current
-        self.log = np.zeros(0, dtype=np.uint64)
+        self.log = np.zeros(0, dtype=np.int64)
         self.log_pos = np.zeros(0, dtype=np.int64)  # where each log key would sit in snapshot
 
     def __len__(self) -> int:
@@ -214,26 +227,28 @@ class RankedPriorities:
     def update(self, indices, priorities) -> None:
         indices, priorities = _as_update(indices, priorities, self.capacity)
         priorities = priorities.astype(np.float32)
-        if not np.all(np.isfinite(priorities)):
+        if indices.size and not priorities.max() < np.inf:
             raise ValueError("priorities must fit in float32")
-        old_keys = _keys(self.priorities[indices], indices)
+        new_keys = _keys(priorities, indices)
+        old_keys, in_log = self.keys[indices], self.in_log[indices]
         # An entry that changed before since the rebuild leaves the log ...
-        in_log = self.in_log[indices]
-        leaving = np.searchsorted(self.log, old_keys[in_log])
-        self.log, self.log_pos = np.delete(self.log, leaving), np.delete(self.log_pos, leaving)
+        if in_log.any():
+            stays = np.ones(self.log.size, dtype=bool)
+            stays[np.searchsorted(self.log, old_keys[in_log])] = False
+            self.log, self.log_pos = self.log[stays], self.log_pos[stays]
         # ... one that did not makes its snapshot entry stale.
         in_snapshot = self.stored[indices] & ~in_log
-        stale = np.sort(np.searchsorted(self.snapshot, old_keys[in_snapshot]))
-        self.stale = np.insert(self.stale, np.searchsorted(self.stale, stale), stale)
+        if in_snapshot.any():
+            stale = np.searchsorted(self.snapshot, old_keys[in_snapshot])
+            self.stale = np.sort(np.concatenate([self.stale, stale]))
         # Either way its new key joins the log.
-        new_keys = np.sort(_keys(priorities, indices))
-        at = np.searchsorted(self.log, new_keys)
-        self.log = np.insert(self.log, at, new_keys)
-        self.log_pos = np.insert(self.log_pos, at, np.searchsorted(self.snapshot, new_keys))
-        self.count += int(np.count_nonzero(~self.stored[indices]))
-        self.stored[indices] = True
-        self.in_log[indices] = True
-        self.priorities[indices] = priorities
+        self.count += indices.size - int(np.count_nonzero(self.stored[indices]))
+        self.stored[indices] = self.in_log[indices] = True
+        self.priorities[indices], self.keys[indices] = priorities, new_keys
+        new_keys.sort()
+        self.log, self.log_pos = _insert(
+            self.log, self.log_pos, new_keys, np.searchsorted(self.snapshot, new_keys)
+        )
         if self.log.size > self.rebuild_every:
             self._rebuild()
 
@@ -249,18 +264,18 @@ class RankedPriorities:
         from_log[self._log_positions()] = True
         current = np.ones(self.snapshot.size, dtype=bool)
         current[self.stale] = False
-        snapshot = np.empty(self.count, dtype=np.uint64)
+        snapshot = np.empty(self.count, dtype=np.int64)
         snapshot[from_log] = self.log
         snapshot[~from_log] = self.snapshot[current]
         self.snapshot = snapshot
         self.stale = np.zeros(0, dtype=np.int64)
-        self.log = np.zeros(0, dtype=np.uint64)
+        self.log = np.zeros(0, dtype=np.int64)
         self.log_pos = np.zeros(0, dtype=np.int64)
         self.in_log[:] = False
 
     def _select(self, positions) -> np.ndarray:
         """Indices at the given 0-based positions of the true order (rank - 1)."""
-        keys = np.empty(positions.shape, dtype=np.uint64)
+        keys = np.empty(positions.shape, dtype=np.int64)
         log_at = self._log_positions()
         before = np.searchsorted(log_at, positions)  # log entries ahead of each position
         from_log = before < self.log.size

@@ -35,6 +35,7 @@ import torch
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
+BARS = {"defaults (buffer 1e4, batch 32)": 0.95, "buffer 1e6, batch 256": 0.90}  # PER / uniform
 ENV_ID = "Hopper-v5"
 OBS_DIM, ACTION_DIM = 11, 3  # Hopper-v5
 
@@ -66,8 +67,8 @@ def floor_step_time(batch_size, threads, steps=1000):
     actor = ddpg.Actor(OBS_DIM, -np.ones(ACTION_DIM), np.ones(ACTION_DIM))
     qf = ddpg.QNetwork(OBS_DIM, ACTION_DIM)
     actor_target, qf_target = ddpg.copy.deepcopy(actor), ddpg.copy.deepcopy(qf)
-    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=1e-4)
-    qf_optimizer = torch.optim.Adam(qf.parameters(), lr=1e-3, weight_decay=0.02)
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=1e-4, fused=True)
+    qf_optimizer = torch.optim.Adam(qf.parameters(), lr=1e-3, weight_decay=0.02, fused=True)
     obs, next_obs = torch.randn(batch_size, OBS_DIM), torch.randn(batch_size, OBS_DIM)
     actions, rewards = torch.rand(batch_size, ACTION_DIM) * 2 - 1, torch.randn(batch_size)
 
@@ -80,7 +81,7 @@ def floor_step_time(batch_size, threads, steps=1000):
         qf_optimizer.step()
         actor_loss = -qf(obs, actor(obs)).mean()
         actor_optimizer.zero_grad()
-        actor_loss.backward()
+        actor_loss.backward(inputs=list(actor.parameters()))
         actor_optimizer.step()
         with torch.no_grad():
             for online, target in ((actor, actor_target), (qf, qf_target)):
@@ -133,7 +134,11 @@ def main():
     rounds, steps = (1, 1500) if args.quick else (3, 3000)
     configs = {
         "defaults (buffer 1e4, batch 32)": ([], 10_000, 32),
-        "buffer 1e6, batch 256": (["--buffer-size", "1000000", "--batch-size", "256"], 1_000_000, 256),
+        "buffer 1e6, batch 256": (
+            ["--buffer-size", "1000000", "--batch-size", "256"],
+            1_000_000,
+            256,
+        ),
     }
     learning_starts = 640
     print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
@@ -158,9 +163,21 @@ def main():
                 f"{ratio:13.3f}{replay[script] * 1e3:23.3f}"
             )
         for script in SCRIPTS[1:]:
+            ratio = median[script] / median["ddpg_uniform"]
             extra = replay[script] - replay["ddpg_uniform"]
             projected = uniform_step / (uniform_step + extra)
-            print(f"  projected {script} / uniform at a full buffer: {projected:.3f}")
+            verdict = "PASS" if min(ratio, projected) >= BARS[name] else "FAIL"
+            print(
+                f"  {script} / uniform: {ratio:.3f} measured, {projected:.3f} projected at a full"
+                f" buffer; bar >= {BARS[name]}: {verdict}"
+            )
+        two = statistics.median(
+            run_script("ddpg_uniform", flags, learning_starts, steps, threads=2)
+            for _ in range(rounds)
+        )
+        print(
+            f"  ddpg_uniform with 2 torch threads: {two:.1f} SPS ({two / median['ddpg_uniform']:.2f}x)"
+        )
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ RankedPriorities beside it. Prints the bars from the issue with PASS/FAIL and al
 
     python benchmarks/bench_sumtree.py
 """
+
 import pathlib
 import statistics
 import sys
@@ -30,7 +31,7 @@ class PurePythonSumTree:
     def __init__(self, priorities):
         self.size = 1 << (len(priorities) - 1).bit_length()
         self.tree = [0.0] * (2 * self.size)
-        self.tree[self.size:self.size + len(priorities)] = priorities
+        self.tree[self.size : self.size + len(priorities)] = priorities
         for k in range(self.size - 1, 0, -1):
             self.tree[k] = self.tree[2 * k] + self.tree[2 * k + 1]
 
@@ -89,6 +90,7 @@ def sumtree_step(tree, batch_size, rng):
     def step():
         indices = tree.sample(batch_size, rng)
         tree.update(indices, rng.random(batch_size))
+
     return step
 
 
@@ -96,6 +98,7 @@ def ranked_step(ranked, batch_size, rng):
     def step():
         indices, _ = ranked.sample(batch_size, rng)
         ranked.update(indices, rng.random(batch_size))
+
     return step
 
 
@@ -104,6 +107,7 @@ def pure_python_step(tree, batch_size, rng):
         indices = tree.sample(rng.random(batch_size).tolist())
         for index, priority in zip(indices, rng.random(batch_size).tolist()):
             tree.update(index, priority)
+
     return step
 
 
@@ -122,24 +126,32 @@ def measure(n, batch_size):
     check_yardstick(yardstick, tree, rng)
     ranked = RankedPriorities(n, ALPHA)
     ranked.update(np.arange(n), priorities)
-    return seconds_per_step({
-        "sumtree": sumtree_step(tree, batch_size, rng),
-        "python": pure_python_step(yardstick, batch_size, rng),
-        "ranked": ranked_step(ranked, batch_size, rng),
-    })
+    return seconds_per_step(
+        {
+            "sumtree": sumtree_step(tree, batch_size, rng),
+            "python": pure_python_step(yardstick, batch_size, rng),
+            "ranked": ranked_step(ranked, batch_size, rng),
+        }
+    )
 
 
 def main():
-    print("PER step = stratified sample of B + update of those B indices; "
-          f"median of {REPEATS} repeats, >= {MIN_REPEAT_SECONDS}s each\n")
-    print(f"{'N':>10} {'B':>5} {'SumTree':>12} {'pure-Python':>13} {'ratio':>8} "
-          f"{'Ranked':>12} {'Ranked/SumTree':>15}")
+    print(
+        "PER step = stratified sample of B + update of those B indices; "
+        f"median of {REPEATS} repeats, >= {MIN_REPEAT_SECONDS}s each\n"
+    )
+    print(
+        f"{'N':>10} {'B':>5} {'SumTree':>12} {'pure-Python':>13} {'ratio':>8} "
+        f"{'Ranked':>12} {'Ranked/SumTree':>15}"
+    )
     results = {}
     for n, batch_size in CASES:
         t = results[n, batch_size] = measure(n, batch_size)
-        print(f"{n:>10,} {batch_size:>5} {t['sumtree'] * 1e6:>9.1f} us {t['python'] * 1e6:>10.1f} us "
-              f"{t['sumtree'] / t['python']:>7.3f}x {t['ranked'] * 1e6:>9.1f} us "
-              f"{t['ranked'] / t['sumtree']:>14.2f}x")
+        print(
+            f"{n:>10,} {batch_size:>5} {t['sumtree'] * 1e6:>9.1f} us {t['python'] * 1e6:>10.1f} us "
+            f"{t['sumtree'] / t['python']:>7.3f}x {t['ranked'] * 1e6:>9.1f} us "
+            f"{t['ranked'] / t['sumtree']:>14.2f}x"
+        )
     print("\nBars (SumTree time / pure-Python time):")
     for (n, batch_size), bar in BARS.items():
         t = results[n, batch_size]

@@ -13,7 +13,6 @@ import runpy
 import sys
 import tempfile
 
-import torch
 from torch.profiler import ProfilerActivity, profile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -21,7 +20,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("script", choices=["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"])
+    parser.add_argument(
+        "script", choices=["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
+    )
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--rows", type=int, default=25, help="operators to list")
     args, script_flags = parser.parse_known_args()
