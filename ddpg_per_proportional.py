@@ -353,6 +353,9 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.threads)
+    # Adam's second moments of tiny gradients underflow into denormal floats, which x86 CPUs
+    # handle about 100x slower; flushing them to zero loses nothing here and saves ~25% time.
+    torch.set_flush_denormal(True)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     env = make_env(args.env_id, args.seed)
@@ -364,8 +367,11 @@ if __name__ == "__main__":
     actor = Actor(obs_dim, action_low, action_high).to(device)
     qf = QNetwork(obs_dim, action_dim).to(device)
     actor_target, qf_target = copy.deepcopy(actor), copy.deepcopy(qf)
+    actor_params = list(actor.parameters())
+    online_params = actor_params + list(qf.parameters())
+    target_params = list(actor_target.parameters()) + list(qf_target.parameters())
     # fused: one kernel per parameter for the whole Adam update, not a dozen (see README, speed).
-    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.actor_lr, fused=True)
+    actor_optimizer = torch.optim.Adam(actor_params, lr=args.actor_lr, fused=True)
     # d/dtheta of critic_l2 * sum(theta^2) is 2 critic_l2 theta: exactly Adam's weight_decay term.
     qf_optimizer = torch.optim.Adam(
         qf.parameters(), lr=args.critic_lr, weight_decay=2 * args.critic_l2, fused=True
@@ -470,15 +476,11 @@ if __name__ == "__main__":
 
             actor_loss = -qf(batch.observations, actor(batch.observations)).mean()
             actor_optimizer.zero_grad()
-            actor_loss.backward(inputs=list(actor.parameters()))  # skips the critic's own gradients
+            actor_loss.backward(inputs=actor_params)  # skips the critic's own gradients
             actor_optimizer.step()
 
-            with (
-                torch.no_grad()
-            ):  # soft target updates: target <- tau * online + (1 - tau) * target
-                for online, target in ((actor, actor_target), (qf, qf_target)):
-                    for p, p_target in zip(online.parameters(), target.parameters()):
-                        p_target.lerp_(p, args.tau)
+            with torch.no_grad():  # soft target updates: target += tau * (online - target)
+                torch._foreach_lerp_(target_params, online_params, args.tau)  # one call for all
             last = {
                 "qf_loss": qf_loss.detach(),
                 "actor_loss": actor_loss.detach(),

@@ -63,6 +63,7 @@ def run_script(script, flags, learning_starts, steps, threads):
 def floor_step_time(batch_size, threads, steps=1000):
     """Seconds per update of a bare loop: the same networks and losses, random tensors."""
     torch.set_num_threads(threads)
+    torch.set_flush_denormal(True)  # as the scripts do
     ddpg = importlib.import_module("ddpg_uniform")
     actor = ddpg.Actor(OBS_DIM, -np.ones(ACTION_DIM), np.ones(ACTION_DIM))
     qf = ddpg.QNetwork(OBS_DIM, ACTION_DIM)
