@@ -74,6 +74,17 @@ def _as_update(indices, priorities, capacity):
     return indices, priorities
 
 
+def _as_single(index, priority, capacity):
+    """_as_update for one index and one priority, as Python scalars."""
+    if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
+        raise TypeError(f"an index must be an integer, got {index!r}")
+    if not 0 <= index < capacity:
+        raise IndexError(f"indices must lie in [0, {capacity})")
+    if not 0 <= float(priority) < np.inf:  # False for NaN too
+        raise ValueError("priorities must be finite and non-negative")
+    return int(index), float(priority)
+
+
 class SumTree:
     """Leaves hold priorities, each parent the sum of its two children."""
 
@@ -110,6 +121,15 @@ class SumTree:
         return self.tree[self.size + indices]
 
     def update(self, indices, priorities) -> None:
+        if np.ndim(indices) == 0 and np.ndim(priorities) == 0:
+            # One priority (a new transition, every step): a loop over scalars costs a few
+            # microseconds, a dozen numpy calls several times that.
+            node = _as_single(indices, priorities, self.capacity)[0] + self.size
+            self.tree[node] = priorities
+            while node > 1:
+                node >>= 1
+                self.tree[node] = self.tree[2 * node] + self.tree[2 * node + 1]
+            return
         indices, priorities = _as_update(indices, priorities, self.capacity)
         nodes = indices + self.size
         self.tree[nodes] = priorities
@@ -198,7 +218,7 @@ class RankedPriorities:
         self.capacity = int(capacity)
         self.alpha = float(alpha)
         # Rebuilding costs O(N) and a long log O(log length) per step: balance near sqrt(N).
-        self.rebuild_every = rebuild_every or max(256, 8 * int(np.sqrt(self.capacity)))
+        self.rebuild_every = rebuild_every or max(128, 4 * int(np.sqrt(self.capacity)))
         # Z for n stored entries is cumulative[n - 1].
         self.cumulative = np.cumsum(self._rank_weights(np.arange(self.capacity)))
         self.priorities = np.zeros(self.capacity, dtype=np.float32)

@@ -706,9 +706,10 @@ def tiny_run(request, tmp_path_factory):
         threads = torch.get_num_threads()
         try:
             result = runpy.run_path(str(script_path(request.param)), run_name="__main__")
-        finally:
+        finally:  # the script sets process-wide torch state; later tests need the defaults
             torch.set_num_threads(threads)
             torch.use_deterministic_algorithms(False)
+            torch.set_flush_denormal(False)
     return result
 
 
