@@ -3,7 +3,7 @@
     python benchmarks/learning_check.py --env-id InvertedPendulum-v5 --steps 30000
 
 Runs the three scripts one after another with one torch thread each, into
-results/learning_check/<env_id>/, and prints the evaluation returns. A script whose run already
+benchmarks/results/learning_check/<env_id>/, and prints the evaluation returns. A script whose run already
 finished (its eval.csv has the final step) is not run again, so an interrupted check resumes.
 """
 
@@ -35,7 +35,7 @@ def main():
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--eval-every", type=int, default=5_000)
     args = parser.parse_args()
-    runs_dir = os.path.join(ROOT, "results", "learning_check", args.env_id)
+    runs_dir = os.path.join(ROOT, "benchmarks", "results", "learning_check", args.env_id)
     env = dict(os.environ, OMP_NUM_THREADS="1", MUJOCO_GL="egl")
     results = {}
     for script in SCRIPTS:
