@@ -280,7 +280,7 @@ class CsvLog:
 
     def __init__(self, path, fields):
         self.file = open(path, "w", newline="")
-        self.writer = csv.DictWriter(self.file, fields)
+        self.writer = csv.DictWriter(self.file, fields, lineterminator="\n")
         self.writer.writeheader()
 
     def write(self, row):
