@@ -353,8 +353,8 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.threads)
-    # Adam's second moments of tiny gradients underflow into denormal floats, which x86 CPUs
-    # handle about 100x slower; flushing them to zero loses nothing here and saves ~25% time.
+    # Adam's second moments of tiny gradients underflow into denormal floats, which CPUs handle
+    # many times slower; flushing them to zero loses nothing here (README, Speed: 29% faster).
     torch.set_flush_denormal(True)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
@@ -438,9 +438,8 @@ if __name__ == "__main__":
             sps = (global_step + 1) / (time.time() - start_time)
             row = {"global_step": global_step + 1, "episodic_return": episode_return}
             row |= {"episodic_length": episode_length, "sps": round(sps, 1)}
-            row |= {
-                key: float(value.mean()) for key, value in last.items()
-            }  # syncs once per episode
+            # float() of a tensor waits for it: once per episode, never once per step.
+            row |= {key: float(value.mean()) for key, value in last.items()}
             # PER-BEGIN: the importance-sampling exponent at the end of the episode
             row["beta"] = beta
             # PER-END
