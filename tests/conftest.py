@@ -1,7 +1,9 @@
-"""Put the repository root on sys.path so the tests can `import sumtree` from any directory."""
+"""Put the repository root (for `import sumtree` and the scripts) and this folder (for the
+shared test helpers) on sys.path, so the tests run from any directory."""
 import pathlib
 import sys
 
-REPO_ROOT = str(pathlib.Path(__file__).resolve().parent.parent)
-if REPO_ROOT not in sys.path:
-    sys.path.insert(0, REPO_ROOT)
+TESTS = pathlib.Path(__file__).resolve().parent
+for path in (str(TESTS.parent), str(TESTS)):
+    if path not in sys.path:
+        sys.path.insert(0, path)

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
-from scipy import stats
 
 from sumtree import RankedPriorities
+from reference import assert_frequencies, item, last_write_wins, slice_probabilities
 
 P_THRESHOLD = 1e-3
 # probabilities() may be formed in another order (or as differences of a cumulative sum) than
@@ -18,21 +18,6 @@ PROPERTY_SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
 # ----------------------------------------------------------------------------
 # brute-force reference
 # ----------------------------------------------------------------------------
-
-def item(value):
-    """A single priority from indexing with an int (a 0-d array, a scalar or a 1-element array)."""
-    return np.asarray(value).item()
-
-
-def last_write_wins(indices, priorities):
-    """Collapse duplicate indices, keeping the last priority given for each.
-
-    (Plain numpy fancy assignment does not guarantee which duplicate wins.)"""
-    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
-    pri = np.asarray(priorities, dtype=np.float64).reshape(-1)
-    unique, first_in_reversed = np.unique(idx[::-1], return_index=True)
-    return unique, pri[::-1][first_in_reversed]
-
 
 class Reference:
     def __init__(self, capacity, alpha):
@@ -116,29 +101,6 @@ def assert_valid_sample(ranked, ref, batch_size, rng, check_own_probabilities=Tr
     assert np.all(cumulative[ranks - 1] <= (j + 1) / batch_size + SEGMENT_TOL)
     assert np.all(cumulative[ranks] >= j / batch_size - SEGMENT_TOL)
     return indices
-
-
-def segment_probabilities(weights, batch_size):
-    """P[j, k]: probability that stratified draw j picks item k (overlap of k's interval with segment j)."""
-    edges = np.concatenate([[0.0], np.cumsum(weights)])
-    edges /= edges[-1]
-    cuts = np.arange(batch_size + 1)[:, None] / batch_size
-    lo = np.maximum(edges[None, :-1], cuts[:-1])
-    hi = np.minimum(edges[None, 1:], cuts[1:])
-    return np.clip(hi - lo, 0.0, None) * batch_size
-
-
-def assert_frequencies(counts, probabilities, threshold=P_THRESHOLD):
-    """Chi-square goodness of fit; items of probability 0 must never be drawn."""
-    probabilities = np.where(probabilities > 1e-12, probabilities, 0.0)
-    probabilities = probabilities / probabilities.sum()
-    support = probabilities > 0
-    assert counts[~support].sum() == 0, f"drew items of probability 0: {np.flatnonzero(counts * ~support)}"
-    if support.sum() > 1:
-        expected = probabilities[support] * counts.sum()
-        assert expected.min() >= 5, "test design: too few draws for a chi-square test"
-        pvalue = stats.chisquare(counts[support], expected).pvalue
-        assert pvalue > threshold, f"counts {counts[support]} vs expected {expected}: p = {pvalue:.2e}"
 
 
 def build(capacity, alpha, indices, priorities):
@@ -268,7 +230,7 @@ def test_sample_frequencies_per_segment_match_rank_probabilities(alpha):
     draws = np.stack([ranked.sample(batch_size, rng)[0] for _ in range(n_calls)])
     assert np.all(np.isin(draws, STORED)), "never-stored indices must never be drawn"
     ranks = ref.ranks()[draws] - 1  # 0-based ranks of every draw
-    per_segment = segment_probabilities(ref.rank_probabilities(), batch_size)
+    per_segment = slice_probabilities(ref.rank_probabilities(), batch_size)
     for j in range(batch_size):
         counts = np.bincount(ranks[:, j], minlength=ref.n)
         assert_frequencies(counts, per_segment[j], P_THRESHOLD / batch_size)

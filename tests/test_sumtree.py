@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
-from scipy import stats
 
 from sumtree import SumTree
+from reference import assert_frequencies, item, last_write_wins, slice_probabilities
 
 P_THRESHOLD = 1e-3
 # Rounding slack for prefix sums: the tree adds in a different order than np.cumsum.
@@ -15,21 +15,6 @@ PROPERTY_SETTINGS = settings(max_examples=80, deadline=None, derandomize=True)
 # ----------------------------------------------------------------------------
 # brute-force reference
 # ----------------------------------------------------------------------------
-
-def item(value):
-    """A single priority from indexing with an int (a 0-d array, a scalar or a 1-element array)."""
-    return np.asarray(value).item()
-
-
-def last_write_wins(indices, priorities):
-    """Collapse duplicate indices, keeping the last priority given for each.
-
-    (Plain numpy fancy assignment does not guarantee which duplicate wins.)"""
-    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
-    pri = np.asarray(priorities, dtype=np.float64).reshape(-1)
-    unique, first_in_reversed = np.unique(idx[::-1], return_index=True)
-    return unique, pri[::-1][first_in_reversed]
-
 
 def apply_update(leaves, indices, priorities):
     idx, pri = last_write_wins(indices, priorities)
@@ -119,29 +104,6 @@ def assert_stratified(leaves, total, drawn, batch_size):
     j = np.arange(batch_size)
     assert np.all(prefix[drawn] <= (j + 1) * total / batch_size + tol)
     assert np.all(prefix[drawn + 1] >= j * total / batch_size - tol)
-
-
-def slice_probabilities(weights, batch_size):
-    """P[j, i]: probability that stratified draw j picks item i (overlap of i's interval with slice j)."""
-    edges = prefixes(np.asarray(weights, dtype=np.float64))
-    edges /= edges[-1]
-    cuts = np.arange(batch_size + 1)[:, None] / batch_size
-    lo = np.maximum(edges[None, :-1], cuts[:-1])
-    hi = np.minimum(edges[None, 1:], cuts[1:])
-    return np.clip(hi - lo, 0.0, None) * batch_size
-
-
-def assert_frequencies(counts, probabilities, threshold=P_THRESHOLD):
-    """Chi-square goodness of fit; items of probability 0 must never be drawn."""
-    probabilities = np.where(probabilities > 1e-12, probabilities, 0.0)
-    probabilities = probabilities / probabilities.sum()
-    support = probabilities > 0
-    assert counts[~support].sum() == 0, f"drew items of probability 0: {np.flatnonzero(counts * ~support)}"
-    if support.sum() > 1:
-        expected = probabilities[support] * counts.sum()
-        assert expected.min() >= 5, "test design: too few draws for a chi-square test"
-        pvalue = stats.chisquare(counts[support], expected).pvalue
-        assert pvalue > threshold, f"counts {counts[support]} vs expected {expected}: p = {pvalue:.2e}"
 
 
 def assert_sampling_distribution(sample, weights, batch_size, n_calls):
