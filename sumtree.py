@@ -34,7 +34,9 @@ RankedPriorities (rank-based PER)
     log grows past `rebuild_every` entries, it is merged into a new snapshot in O(N).
     Cost per step (sample B, then update B): O(B log N + L) for a log of L <= rebuild_every
     entries, plus the O(N) rebuild every ~rebuild_every / B steps; the ranks are exact at every
-    call. Memory: about 30 bytes per slot.
+    call. Memory: about 30 bytes per slot. Measured here (benchmarks/bench_sumtree.py), a step
+    of sample and update takes about 70 us at N = 1e4, B = 32 and 590 us at N = 1e6, B = 256,
+    against 51 us and 144 us for SumTree: exact ranks cost 1.4x to 4x a sum tree.
 
     A key packs (priority, index) into one int64 whose ascending order is rank order: priority
     descending, ties broken by the smaller index. Priorities are rounded to float32 for that
