@@ -100,7 +100,7 @@ class ArgumentParser(argparse.ArgumentParser):
 
 def parse_args(argv=None) -> Args:
     parser = ArgumentParser(
-        description=__doc__.splitlines()[0],
+        description=" ".join(__doc__.split("\n\n")[0].split()),  # the first paragraph
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     for f in dataclasses.fields(Args):
