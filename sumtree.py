@@ -63,8 +63,7 @@ def _as_update(indices, priorities, capacity):
     if indices.size == 0:
         return indices.astype(np.int64), priorities
     indices = indices.astype(np.int64, copy=False)
-    if indices.min() < 0 or indices.max() >= capacity:
-        raise IndexError(f"indices must lie in [0, {capacity})")
+    _check_indices(indices, capacity)
     if not (priorities.min() >= 0 and priorities.max() < np.inf):  # False for NaN too
         raise ValueError("priorities must be finite and non-negative")
     ordered = np.sort(indices)
@@ -76,12 +75,18 @@ def _as_update(indices, priorities, capacity):
     return indices, priorities
 
 
+def _check_indices(indices, capacity):
+    """IndexError unless every index lies in [0, capacity)."""
+    indices = np.asarray(indices)
+    if indices.size and (indices.min() < 0 or indices.max() >= capacity):
+        raise IndexError(f"indices must lie in [0, {capacity})")
+
+
 def _as_single(index, priority, capacity):
     """_as_update for one index and one priority, as Python scalars."""
     if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
         raise TypeError(f"an index must be an integer, got {index!r}")
-    if not 0 <= index < capacity:
-        raise IndexError(f"indices must lie in [0, {capacity})")
+    _check_indices(index, capacity)
     if not 0 <= float(priority) < np.inf:  # False for NaN too
         raise ValueError("priorities must be finite and non-negative")
     return int(index), float(priority)
@@ -118,16 +123,16 @@ class SumTree:
 
     def __getitem__(self, indices) -> np.ndarray:
         indices = np.asarray(indices)
-        if np.any((indices < 0) | (indices >= self.capacity)):
-            raise IndexError(f"indices must lie in [0, {self.capacity})")
+        _check_indices(indices, self.capacity)
         return self.tree[self.size + indices]
 
     def update(self, indices, priorities) -> None:
         if np.ndim(indices) == 0 and np.ndim(priorities) == 0:
             # One priority (a new transition, every step): a loop over scalars costs a few
             # microseconds, a dozen numpy calls several times that.
-            node = _as_single(indices, priorities, self.capacity)[0] + self.size
-            self.tree[node] = priorities
+            index, priority = _as_single(indices, priorities, self.capacity)
+            node = index + self.size
+            self.tree[node] = priority
             while node > 1:
                 node >>= 1
                 self.tree[node] = self.tree[2 * node] + self.tree[2 * node + 1]
@@ -238,8 +243,7 @@ class RankedPriorities:
 
     def __getitem__(self, indices) -> np.ndarray:
         indices = np.asarray(indices)
-        if np.any((indices < 0) | (indices >= self.capacity)):
-            raise IndexError(f"indices must lie in [0, {self.capacity})")
+        _check_indices(indices, self.capacity)
         return self.priorities[indices]
 
     def _rank_weights(self, positions) -> np.ndarray:
