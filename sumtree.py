@@ -43,13 +43,16 @@ RankedPriorities (rank-based PER)
     (the precision of the TD errors they come from).
 """
 
+import numba
 import numpy as np
 
 
 def _as_update(indices, priorities, capacity):
-    """Validate an update and return (indices, priorities) with duplicates resolved.
+    """Validate an update and return it as (int64 indices, float64 priorities), 1-D.
 
-    Nothing is changed before every check has passed. Of repeated indices the last write wins.
+    Raises before anything is changed: TypeError for non-integer indices, ValueError for
+    mismatched shapes or a negative, NaN or infinite priority, IndexError for an index outside
+    [0, capacity).
     """
     indices = np.array(indices, ndmin=1, copy=None)  # no copy of an array that is already 1-D
     priorities = np.array(priorities, dtype=np.float64, ndmin=1, copy=None)
@@ -60,18 +63,13 @@ def _as_update(indices, priorities, capacity):
             f"indices and priorities must be 1-D of the same length, got shapes "
             f"{indices.shape} and {priorities.shape}"
         )
-    if indices.size == 0:
-        return indices.astype(np.int64), priorities
-    indices = indices.astype(np.int64, copy=False)
-    _check_indices(indices, capacity)
-    if not (priorities.min() >= 0 and priorities.max() < np.inf):  # False for NaN too
-        raise ValueError("priorities must be finite and non-negative")
-    ordered = np.sort(indices)
-    if (ordered[1:] == ordered[:-1]).any():
-        # np.unique keeps first occurrences, so search the reversed arrays to keep the last ones.
-        _, last = np.unique(indices[::-1], return_index=True)
-        keep = indices.size - 1 - last
-        indices, priorities = indices[keep], priorities[keep]
+    # contiguous int64 and float64: the one signature the compiled loops are built for
+    indices = np.ascontiguousarray(indices, dtype=np.int64)
+    priorities = np.ascontiguousarray(priorities)
+    if indices.size:
+        _check_indices(indices, capacity)
+        if not (priorities.min() >= 0 and priorities.max() < np.inf):  # False for NaN too
+            raise ValueError("priorities must be finite and non-negative")
     return indices, priorities
 
 
@@ -82,14 +80,54 @@ def _check_indices(indices, capacity):
         raise IndexError(f"indices must lie in [0, {capacity})")
 
 
-def _as_single(index, priority, capacity):
-    """_as_update for one index and one priority, as Python scalars."""
-    if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
-        raise TypeError(f"an index must be an integer, got {index!r}")
-    _check_indices(index, capacity)
-    if not 0 <= float(priority) < np.inf:  # False for NaN too
-        raise ValueError("priorities must be finite and non-negative")
-    return int(index), float(priority)
+def _last_writes(indices, priorities):
+    """Of repeated indices keep the last (index, priority) pair, as sequential writes would."""
+    ordered = np.sort(indices)
+    if not (ordered[1:] == ordered[:-1]).any():
+        return indices, priorities
+    # np.unique keeps first occurrences, so search the reversed arrays to keep the last ones.
+    _, last = np.unique(indices[::-1], return_index=True)
+    keep = indices.size - 1 - last
+    return indices[keep], priorities[keep]
+
+
+# The two loops below are the whole sum tree. They are plain Python, compiled by numba: a tree
+# walk is a chain of dependent scalar steps, which numpy cannot vectorize across levels.
+
+
+@numba.njit(cache=True)
+def _set_leaves(tree, size, indices, priorities):
+    """Write each priority into its leaf, then recompute the leaf's ancestors bottom up.
+
+    In order, so of repeated indices the last write wins. Each parent is recomputed as the sum of
+    its current children, never adjusted by a delta, so rounding errors cannot accumulate.
+    """
+    for i in range(indices.size):
+        node = size + indices[i]
+        tree[node] = priorities[i]
+        while node > 1:
+            node >>= 1
+            tree[node] = tree[2 * node] + tree[2 * node + 1]
+
+
+@numba.njit(cache=True)
+def _find_leaves(tree, size, values):
+    """For each value, walk from the root to the leaf whose prefix-sum range holds it."""
+    leaves = np.empty(values.size, dtype=np.int64)
+    for i in range(values.size):
+        value, node = values[i], 1
+        while node < size:
+            left = tree[2 * node]
+            # A value at (or rounded past) the end of the left sum goes right, unless the right
+            # subtree is empty: then it stays left, whose sum is positive. So no zero leaf is
+            # ever returned, not even for value == total.
+            if value >= left and tree[2 * node + 1] > 0:
+                value -= left
+                node = 2 * node + 1
+            else:
+                node = 2 * node
+        leaves[i] = node - size
+    return leaves
 
 
 class SumTree:
@@ -102,20 +140,7 @@ class SumTree:
         # Heap layout: root at 1, children of node k at 2k and 2k + 1, leaves at [size, 2 size).
         # size is a power of two so that all leaves sit at the same depth; padding leaves stay 0.
         self.size = 1 << (self.capacity - 1).bit_length()
-        self.depth = self.size.bit_length() - 1
         self.tree = np.zeros(2 * self.size)
-        self._children = self.tree.reshape(-1, 2)  # row k holds the two children of node k
-        # The top levels are small (at most 2^10 nodes at the widest): `update` recomputes them
-        # whole and `find` crosses them with one prefix-sum search, instead of one numpy step
-        # per level. Only the deeper levels are walked node by node.
-        self.top = min(self.depth, 10)
-        self._prefix = np.zeros((1 << self.top) + 1)  # prefix sums of the nodes at depth `top`
-        self._top_levels = []  # (left children, right children, parents), deepest level first
-        for depth in reversed(range(self.top)):
-            children = self._children[1 << depth : 2 << depth]
-            self._top_levels.append(
-                (children[:, 0], children[:, 1], self.tree[1 << depth : 2 << depth])
-            )
 
     @property
     def total(self) -> float:
@@ -127,58 +152,18 @@ class SumTree:
         return self.tree[self.size + indices]
 
     def update(self, indices, priorities) -> None:
-        if np.ndim(indices) == 0 and np.ndim(priorities) == 0:
-            # One priority (a new transition, every step): a loop over scalars costs a few
-            # microseconds, a dozen numpy calls several times that.
-            index, priority = _as_single(indices, priorities, self.capacity)
-            node = index + self.size
-            self.tree[node] = priority
-            while node > 1:
-                node >>= 1
-                self.tree[node] = self.tree[2 * node] + self.tree[2 * node + 1]
-            return
         indices, priorities = _as_update(indices, priorities, self.capacity)
-        nodes = indices + self.size
-        self.tree[nodes] = priorities
-        for _ in range(self.depth - self.top):  # deep levels: the changed nodes' parents only
-            nodes >>= 1  # repeated parents are harmless: each gets the same value
-            children = self._children.take(nodes, axis=0)  # take: much faster than [nodes]
-            self.tree[nodes] = children[:, 0] + children[:, 1]
-        for left, right, parents in self._top_levels:  # top levels: every node, bottom up
-            np.add(left, right, out=parents)
+        _set_leaves(self.tree, self.size, indices, priorities)
 
     def find(self, values) -> np.ndarray:
         """For each v, the leaf i with prefix(i) <= v < prefix(i) + p_i (never a zero leaf)."""
-        values = np.array(values, dtype=np.float64, ndmin=1)  # a copy: the walk consumes it
+        values = np.array(values, dtype=np.float64, ndmin=1, copy=None)
         total = self.tree[1]
         if total <= 0:
             raise ValueError("cannot search a tree whose priorities are all zero")
         if not np.all((values >= 0) & (values <= total)):  # also catches NaN
             raise ValueError(f"values must lie in [0, total={total}]")
-        return self._find(values)
-
-    def _find(self, values):
-        """find without the checks; consumes values."""
-        # Top: node j of depth `top` covers [prefix[j], prefix[j + 1]). side="right" skips the
-        # empty ranges of zero nodes; a v at or rounded past the end takes the last positive node.
-        level, prefix = self.tree[1 << self.top : 2 << self.top], self._prefix
-        np.cumsum(level, out=prefix[1:])
-        j = np.searchsorted(prefix, values, side="right") - 1
-        past_end = j == level.size
-        if past_end.any():
-            j[past_end] = np.flatnonzero(level)[-1]
-        values -= prefix[j]
-        nodes = j + (1 << self.top)
-        for _ in range(self.depth - self.top):
-            children = self._children.take(nodes, axis=0)
-            left, right = children[:, 0], children[:, 1]
-            # A v at (or rounded past) the end of the left sum goes right, unless the right
-            # subtree is empty: then it stays on the left, whose sum is positive.
-            go_right = (values >= left) & (right > 0)
-            np.subtract(values, left, out=values, where=go_right)
-            nodes *= 2
-            nodes += go_right
-        return nodes - self.size
+        return _find_leaves(self.tree, self.size, values.ravel()).reshape(values.shape)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
         """Stratified: draw j lies in the j-th of batch_size equal slices of [0, total)."""
@@ -186,7 +171,8 @@ class SumTree:
         if total <= 0:
             raise ValueError("cannot sample from a tree whose priorities are all zero")
         values = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
-        return self._find(values)  # a value that rounding pushes past the end is handled there
+        # A value that rounding pushes to total or past it is handled by the walk.
+        return _find_leaves(self.tree, self.size, values)
 
 
 def _keys(priorities, indices):
@@ -251,7 +237,7 @@ class RankedPriorities:
         return (positions + 1.0) ** -self.alpha
 
     def update(self, indices, priorities) -> None:
-        indices, priorities = _as_update(indices, priorities, self.capacity)
+        indices, priorities = _last_writes(*_as_update(indices, priorities, self.capacity))
         priorities = priorities.astype(np.float32)
         if indices.size and not priorities.max() < np.inf:
             raise ValueError("priorities must fit in float32")
