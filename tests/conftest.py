@@ -1,5 +1,6 @@
 """Put the repository root (for `import sumtree` and the scripts) and this folder (for the
 shared test helpers) on sys.path, so the tests run from any directory."""
+
 import pathlib
 import sys
 

@@ -34,9 +34,13 @@ def assert_frequencies(counts, probabilities, threshold=1e-3):
     probabilities = np.where(probabilities > 1e-12, probabilities, 0.0)
     probabilities = probabilities / probabilities.sum()
     support = probabilities > 0
-    assert counts[~support].sum() == 0, f"drew items of probability 0: {np.flatnonzero(counts * ~support)}"
+    assert counts[~support].sum() == 0, (
+        f"drew items of probability 0: {np.flatnonzero(counts * ~support)}"
+    )
     if support.sum() > 1:
         expected = probabilities[support] * counts.sum()
         assert expected.min() >= 5, "test design: too few draws for a chi-square test"
         pvalue = stats.chisquare(counts[support], expected).pvalue
-        assert pvalue > threshold, f"counts {counts[support]} vs expected {expected}: p = {pvalue:.2e}"
+        assert pvalue > threshold, (
+            f"counts {counts[support]} vs expected {expected}: p = {pvalue:.2e}"
+        )

@@ -1,4 +1,5 @@
 """Tests for sumtree.RankedPriorities against a brute-force reference (np.lexsort on every query)."""
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -18,6 +19,7 @@ PROPERTY_SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
 # ----------------------------------------------------------------------------
 # brute-force reference
 # ----------------------------------------------------------------------------
+
 
 class Reference:
     def __init__(self, capacity, alpha):
@@ -66,6 +68,7 @@ def random_priorities(rng, n):
 # assertions
 # ----------------------------------------------------------------------------
 
+
 def assert_matches_reference(ranked, ref):
     assert len(ranked) == ref.n
     ranks = ranked.ranks()
@@ -91,9 +94,13 @@ def assert_valid_sample(ranked, ref, batch_size, rng, check_own_probabilities=Tr
     assert indices.dtype == np.int64 and indices.shape == (batch_size,)
     assert probabilities.dtype == np.float64 and probabilities.shape == (batch_size,)
     assert np.all(ref.stored[indices]), "drew a never-stored index"
-    np.testing.assert_allclose(probabilities, ref.probabilities()[indices], rtol=RTOL_REFERENCE, atol=0)
+    np.testing.assert_allclose(
+        probabilities, ref.probabilities()[indices], rtol=RTOL_REFERENCE, atol=0
+    )
     if check_own_probabilities:
-        np.testing.assert_allclose(probabilities, ranked.probabilities()[indices], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(
+            probabilities, ranked.probabilities()[indices], rtol=1e-12, atol=0
+        )
     ranks = ref.ranks()[indices]
     assert np.all(np.diff(ranks) >= 0), "ranks of stratified draws must be non-decreasing"
     cumulative = np.concatenate([[0.0], np.cumsum(ref.rank_probabilities())])
@@ -114,7 +121,10 @@ def build(capacity, alpha, indices, priorities):
 # against the reference
 # ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("capacity, alpha", [(1, 0.7), (3, 0.0), (64, 0.5), (1000, 1.3), (1025, 0.7)])
+
+@pytest.mark.parametrize(
+    "capacity, alpha", [(1, 0.7), (3, 0.0), (64, 0.5), (1000, 1.3), (1025, 0.7)]
+)
 def test_random_update_sequences_match_reference(capacity, alpha):
     rng = np.random.default_rng(capacity)
     ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
@@ -136,7 +146,9 @@ def update_sequences(draw):
         st.sampled_from([0.0, 1.0, 2.0, 1.0 + 1e-9]),  # 1 + 1e-9 ties with 1.0 in float32
         st.floats(0.0, 1e6),
     )
-    batch = st.lists(st.tuples(st.integers(0, capacity - 1), priority), min_size=1, max_size=2 * capacity)
+    batch = st.lists(
+        st.tuples(st.integers(0, capacity - 1), priority), min_size=1, max_size=2 * capacity
+    )
     return capacity, draw(st.lists(batch, min_size=1, max_size=5))
 
 
@@ -172,13 +184,16 @@ def test_property_long_numpy_update_sequences(capacity, n_steps, max_batch, alph
         priorities = random_priorities(rng, n)
         ranked.update(indices, priorities)
         ref.update(indices, priorities)
-        assert_valid_sample(ranked, ref, int(rng.integers(1, 64)), rng, check_own_probabilities=False)
+        assert_valid_sample(
+            ranked, ref, int(rng.integers(1, 64)), rng, check_own_probabilities=False
+        )
     assert_matches_reference(ranked, ref)
 
 
 # ----------------------------------------------------------------------------
 # interleaved sampling and updating, long enough for many rebuilds
 # ----------------------------------------------------------------------------
+
 
 def test_interleaved_sample_and_update_over_many_steps():
     capacity, alpha, batch_size = 5000, 0.6, 32
@@ -259,14 +274,19 @@ def test_alpha_zero_is_uniform():
 
 def test_probabilities_follow_the_rank_formula():
     alpha, n = 0.7, 8
-    ranked, _ = build(n, alpha, np.arange(n), np.arange(n, dtype=np.float64))  # index n-1 has rank 1
+    ranked, _ = build(
+        n, alpha, np.arange(n), np.arange(n, dtype=np.float64)
+    )  # index n-1 has rank 1
     weights = np.arange(1, n + 1, dtype=np.float64) ** -alpha
-    np.testing.assert_allclose(ranked.probabilities()[::-1], weights / weights.sum(), rtol=RTOL_REFERENCE)
+    np.testing.assert_allclose(
+        ranked.probabilities()[::-1], weights / weights.sum(), rtol=RTOL_REFERENCE
+    )
 
 
 # ----------------------------------------------------------------------------
 # ties, rounding, duplicates, partial fill
 # ----------------------------------------------------------------------------
+
 
 def test_ties_are_ordered_by_index():
     ranked, ref = build(10, 0.5, [5, 2, 7, 0, 9], [1.0, 1.0, 3.0, 1.0, 1.0])
@@ -287,8 +307,10 @@ def test_priorities_equal_in_float32_are_ties():
 def test_stored_values_are_float32_rounded():
     values = np.array([0.1, 1.0 / 3.0, 123.456789, 1e-30])
     ranked, _ = build(4, 0.5, np.arange(4), values)
-    np.testing.assert_array_equal(np.asarray(ranked[np.arange(4)], dtype=np.float64),
-                                  values.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(
+        np.asarray(ranked[np.arange(4)], dtype=np.float64),
+        values.astype(np.float32).astype(np.float64),
+    )
 
 
 def test_zero_priority_is_still_stored_and_sampled():
@@ -343,7 +365,10 @@ def test_scalar_update_and_item_access():
 # bad inputs
 # ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("capacity, alpha", [(0, 0.5), (-1, 0.5), (4, -0.1), (4, np.nan), (4, np.inf)])
+
+@pytest.mark.parametrize(
+    "capacity, alpha", [(0, 0.5), (-1, 0.5), (4, -0.1), (4, np.nan), (4, np.inf)]
+)
 def test_bad_constructor_arguments_rejected(capacity, alpha):
     with pytest.raises(ValueError):
         RankedPriorities(capacity, alpha)

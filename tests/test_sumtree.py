@@ -1,4 +1,5 @@
 """Tests for sumtree.SumTree against a brute-force numpy reference (cumsum + searchsorted)."""
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -15,6 +16,7 @@ PROPERTY_SETTINGS = settings(max_examples=80, deadline=None, derandomize=True)
 # ----------------------------------------------------------------------------
 # brute-force reference
 # ----------------------------------------------------------------------------
+
 
 def apply_update(leaves, indices, priorities):
     idx, pri = last_write_wins(indices, priorities)
@@ -54,6 +56,7 @@ def filled_tree(leaves):
 # assertions
 # ----------------------------------------------------------------------------
 
+
 def assert_tree_consistent(tree, leaves):
     """Leaves, heap layout, exact parent sums and total all agree with the reference leaves."""
     capacity = len(leaves)
@@ -62,8 +65,8 @@ def assert_tree_consistent(tree, leaves):
     assert isinstance(heap, np.ndarray) and heap.dtype == np.float64
     size = heap.size // 2
     assert heap.size == 2 * size and size == smallest_power_of_two(capacity)
-    np.testing.assert_array_equal(heap[size:size + capacity], leaves)
-    assert np.all(heap[size + capacity:] == 0.0), "padding leaves must stay 0"
+    np.testing.assert_array_equal(heap[size : size + capacity], leaves)
+    assert np.all(heap[size + capacity :] == 0.0), "padding leaves must stay 0"
     parents = np.arange(1, size)
     # exact: parents are recomputed as left + right, never patched with deltas
     np.testing.assert_array_equal(heap[parents], heap[2 * parents] + heap[2 * parents + 1])
@@ -122,6 +125,7 @@ def assert_sampling_distribution(sample, weights, batch_size, n_calls):
 # against the reference over random update sequences
 # ----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("capacity", [1, 3, 1000, 1025])
 def test_random_update_sequences_match_reference(capacity):
     rng = np.random.default_rng(capacity)
@@ -145,7 +149,9 @@ def test_random_update_sequences_match_reference(capacity):
 @st.composite
 def update_sequences(draw, priorities, max_capacity=70):
     capacity = draw(st.integers(1, max_capacity))
-    batch = st.lists(st.tuples(st.integers(0, capacity - 1), priorities), min_size=1, max_size=2 * capacity)
+    batch = st.lists(
+        st.tuples(st.integers(0, capacity - 1), priorities), min_size=1, max_size=2 * capacity
+    )
     return capacity, draw(st.lists(batch, min_size=1, max_size=5))
 
 
@@ -202,10 +208,13 @@ def test_property_integer_priorities_exact_at_every_boundary(case):
 # find: boundaries, total, rounding
 # ----------------------------------------------------------------------------
 
+
 def test_find_small_example_matches_intervals():
     leaves = np.array([1.0, 2.0, 3.0, 0.0])
     tree = filled_tree(leaves)
-    values = np.array([0.0, 0.5, np.nextafter(1.0, 0), 1.0, 2.9, 3.0, 5.5, np.nextafter(6.0, 0), 6.0])
+    values = np.array(
+        [0.0, 0.5, np.nextafter(1.0, 0), 1.0, 2.9, 3.0, 5.5, np.nextafter(6.0, 0), 6.0]
+    )
     found = tree.find(values)
     assert found.dtype == np.int64
     np.testing.assert_array_equal(found, reference_find(leaves, values))
@@ -228,11 +237,17 @@ def test_find_at_and_just_below_total_returns_last_positive_leaf():
 def test_find_does_not_fall_into_trailing_zero_leaves_by_rounding():
     # 0.1 + 0.2 + 0.3 is not exact: a descent that subtracts left sums can end up past the
     # last positive leaf and must not land on the zero leaves behind it
-    for leaves in ([0.1, 0.2, 0.3, 0.0], [0.1, 0.2, 0.3] + [0.0] * 13, [0.7, 0.1, 0.0, 0.0, 0.3, 0.0, 0.0]):
+    for leaves in (
+        [0.1, 0.2, 0.3, 0.0],
+        [0.1, 0.2, 0.3] + [0.0] * 13,
+        [0.7, 0.1, 0.0, 0.0, 0.3, 0.0, 0.0],
+    ):
         leaves = np.array(leaves)
         tree = filled_tree(leaves)
         total = tree.total
-        values = np.concatenate([np.linspace(0, total, 1001), np.nextafter(total, 0) - np.arange(20) * 1e-17])
+        values = np.concatenate(
+            [np.linspace(0, total, 1001), np.nextafter(total, 0) - np.arange(20) * 1e-17]
+        )
         values = values[(values >= 0) & (values <= total)]
         assert_valid_find(leaves, values, tree.find(values))
         assert tree.find(np.array([total]))[0] == np.flatnonzero(leaves)[-1]
@@ -246,7 +261,9 @@ def test_partially_filled_buffer():
     tree = SumTree(capacity)
     tree.update(np.arange(filled), leaves[:filled])
     assert_tree_consistent(tree, leaves)
-    values = np.concatenate([rng.uniform(0, tree.total, 10_000), [np.nextafter(tree.total, 0), tree.total]])
+    values = np.concatenate(
+        [rng.uniform(0, tree.total, 10_000), [np.nextafter(tree.total, 0), tree.total]]
+    )
     found = tree.find(values)
     assert_valid_find(leaves, values, found)
     assert found.max() == filled - 1
@@ -258,6 +275,7 @@ def test_partially_filled_buffer():
 # ----------------------------------------------------------------------------
 # sampling frequencies
 # ----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("batch_size, n_calls", [(1, 12_000), (2, 8_000), (5, 4_000)])
 def test_sample_frequencies_match_priorities(batch_size, n_calls):
@@ -287,6 +305,7 @@ def test_sample_equal_priorities_one_leaf_per_slice():
 # priorities spanning 1e-8 .. 1e8
 # ----------------------------------------------------------------------------
 
+
 def test_tiny_priorities_found_at_their_prefix():
     rng = np.random.default_rng(5)
     # ascending, so the prefix in front of each tiny leaf is itself tiny and resolvable
@@ -303,7 +322,9 @@ def test_tiny_leaf_next_to_huge_leaf():
     assert tree.find(np.array([tree.total]))[0] == 1
     assert tree.find(np.array([np.nextafter(1e8, 0)]))[0] == 0
     tree = filled_tree(np.array([1e-8, 1e8]))
-    np.testing.assert_array_equal(tree.find(np.array([0.0, 0.5e-8, np.nextafter(1e-8, 0), 1e-8])), [0, 0, 0, 1])
+    np.testing.assert_array_equal(
+        tree.find(np.array([0.0, 0.5e-8, np.nextafter(1e-8, 0), 1e-8])), [0, 0, 0, 1]
+    )
 
 
 def test_wide_range_random_order_matches_reference():
@@ -311,7 +332,9 @@ def test_wide_range_random_order_matches_reference():
     leaves = 10.0 ** rng.uniform(-8, 8, 1000)
     tree = filled_tree(leaves)
     assert_tree_consistent(tree, leaves)
-    values = np.concatenate([rng.uniform(0, tree.total, 10_000), [np.nextafter(tree.total, 0), tree.total]])
+    values = np.concatenate(
+        [rng.uniform(0, tree.total, 10_000), [np.nextafter(tree.total, 0), tree.total]]
+    )
     assert_valid_find(leaves, values, tree.find(values))
 
 
@@ -326,12 +349,15 @@ def test_small_priorities_sampled_at_right_rate_after_huge_ones_are_removed(scal
     assert_tree_consistent(tree, np.concatenate([weights, np.zeros(4)]))
     assert tree.tree[3] == 0.0
     rng = np.random.default_rng(7)
-    assert_sampling_distribution(lambda b: tree.sample(b, rng), np.concatenate([weights, np.zeros(4)]), 3, 6_000)
+    assert_sampling_distribution(
+        lambda b: tree.sample(b, rng), np.concatenate([weights, np.zeros(4)]), 3, 6_000
+    )
 
 
 # ----------------------------------------------------------------------------
 # exactness after many updates
 # ----------------------------------------------------------------------------
+
 
 def test_parents_exact_after_a_million_updates():
     capacity = 1000  # heap of 1024 leaves: node 3 covers leaves 512..1023
@@ -353,6 +379,7 @@ def test_parents_exact_after_a_million_updates():
 # ----------------------------------------------------------------------------
 # duplicates and scalars
 # ----------------------------------------------------------------------------
+
 
 def test_duplicate_indices_last_write_wins():
     tree = SumTree(4)
@@ -392,6 +419,7 @@ def test_scalar_update_and_item_access():
 # ----------------------------------------------------------------------------
 # bad inputs
 # ----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("capacity", [0, -1])
 def test_capacity_below_one_rejected(capacity):
