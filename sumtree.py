@@ -66,11 +66,25 @@ def _as_update(indices, priorities, capacity):
     # contiguous int64 and float64: the one signature the compiled loops are built for
     indices = np.ascontiguousarray(indices, dtype=np.int64)
     priorities = np.ascontiguousarray(priorities)
-    if indices.size:
-        _check_indices(indices, capacity)
-        if not (priorities.min() >= 0 and priorities.max() < np.inf):  # False for NaN too
-            raise ValueError("priorities must be finite and non-negative")
+    problem = _first_problem(indices, priorities, capacity)
+    if problem == "index":
+        raise IndexError(f"indices must lie in [0, {capacity})")
+    if problem == "priority":
+        raise ValueError("priorities must be finite and non-negative")
     return indices, priorities
+
+
+@numba.njit(cache=True)
+def _first_problem(indices, priorities, capacity):
+    """ "index" if an index lies outside [0, capacity), else "priority" if a priority is negative,
+    NaN or infinite, else ""."""
+    for index in indices:
+        if not 0 <= index < capacity:
+            return "index"
+    for priority in priorities:
+        if not 0 <= priority < np.inf:  # False for NaN too
+            return "priority"
+    return ""
 
 
 def _check_indices(indices, capacity):
@@ -80,19 +94,18 @@ def _check_indices(indices, capacity):
         raise IndexError(f"indices must lie in [0, {capacity})")
 
 
-def _last_writes(indices, priorities):
-    """Of repeated indices keep the last (index, priority) pair, as sequential writes would."""
-    ordered = np.sort(indices)
-    if not (ordered[1:] == ordered[:-1]).any():
-        return indices, priorities
-    # np.unique keeps first occurrences, so search the reversed arrays to keep the last ones.
-    _, last = np.unique(indices[::-1], return_index=True)
-    keep = indices.size - 1 - last
-    return indices[keep], priorities[keep]
-
-
 # The two loops below are the whole sum tree. They are plain Python, compiled by numba: a tree
 # walk is a chain of dependent scalar steps, which numpy cannot vectorize across levels.
+
+
+@numba.njit(cache=True)
+def _stratified(total, uniforms):
+    """Draw j at (j + u_j) / B of total: one draw in each of B equal slices of [0, total)."""
+    batch_size = uniforms.size
+    values = np.empty(batch_size)
+    for j, u in enumerate(uniforms):
+        values[j] = (j + u) * (total / batch_size)
+    return values
 
 
 @numba.njit(cache=True)
@@ -128,6 +141,11 @@ def _find_leaves(tree, size, values):
                 node = 2 * node
         leaves[i] = node - size
     return leaves
+
+
+@numba.njit(cache=True)
+def _sample_leaves(tree, size, uniforms):
+    return _find_leaves(tree, size, _stratified(tree[1], uniforms))
 
 
 class SumTree:
@@ -170,34 +188,145 @@ class SumTree:
         total = self.tree[1]
         if total <= 0:
             raise ValueError("cannot sample from a tree whose priorities are all zero")
-        values = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
         # A value that rounding pushes to total or past it is handled by the walk.
-        return _find_leaves(self.tree, self.size, values)
+        return _sample_leaves(self.tree, self.size, rng.random(batch_size))
 
 
+NOT_STORED = -1  # the key of an index that holds no priority; real keys are positive
+
+
+def _priorities(keys):
+    """The float32 priorities that keys were made from (0 for NOT_STORED)."""
+    magnitudes = (0x7FFFFFFF - (keys >> 32)).astype(np.uint32)
+    return np.where(keys == NOT_STORED, np.float32(0), magnitudes.view(np.float32))
+
+
+@numba.njit(cache=True)
 def _keys(priorities, indices):
     """int64 keys whose ascending order is descending priority, then ascending index.
 
     priorities: float32, non-negative. For those the bit pattern grows with the value, so
     (0x7FFFFFFF - bits) shrinks with it; the index fills the low 32 bits.
     """
-    bits = (priorities + np.float32(0)).view(np.uint32)  # + 0 turns -0.0 into +0.0
-    return (0x7FFFFFFF - bits.astype(np.int64)) << 32 | indices
+    bits = priorities.view(np.uint32)
+    keys = np.empty(indices.size, dtype=np.int64)
+    for i in range(indices.size):
+        magnitude = np.int64(bits[i] & 0x7FFFFFFF)  # clears the sign of -0.0, the one negative
+        keys[i] = (0x7FFFFFFF - magnitude) << 32 | indices[i]
+    return keys
 
 
-def _index(keys):
-    return keys & 0xFFFFFFFF
+@numba.njit(cache=True)
+def _merge(a, b):
+    """Sorted a and sorted b merged into one sorted array, and a mask of the entries from b."""
+    merged = np.empty(a.size + b.size, dtype=a.dtype)
+    from_b = np.zeros(merged.size, dtype=np.bool_)
+    i = j = 0
+    for k in range(merged.size):
+        if j == b.size or (i < a.size and a[i] <= b[j]):
+            merged[k], i = a[i], i + 1
+        else:
+            merged[k], from_b[k], j = b[j], True, j + 1
+    return merged, from_b
 
 
-def _insert(keys, values, new_keys, new_values):
-    """Merge sorted new_keys (with their values) into sorted keys (with theirs)."""
-    slots = np.searchsorted(keys, new_keys) + np.arange(new_keys.size)
-    old = np.ones(keys.size + new_keys.size, dtype=bool)
-    old[slots] = False
-    merged_keys, merged_values = np.empty(old.size, keys.dtype), np.empty(old.size, values.dtype)
-    merged_keys[slots], merged_keys[old] = new_keys, keys
-    merged_values[slots], merged_values[old] = new_values, values
-    return merged_keys, merged_values
+@numba.njit(cache=True)
+def _last_writes(indices):
+    """Positions in indices of the last write to each distinct index."""
+    order = np.argsort(indices, kind="mergesort")  # stable: repeats stay in write order
+    last = np.ones(order.size, dtype=np.bool_)
+    for k in range(order.size - 1):
+        last[k] = indices[order[k]] != indices[order[k + 1]]
+    return order[last]
+
+
+@numba.njit(cache=True)
+def _change_keys(keys, in_log, snapshot, stale, log, log_pos, indices, priorities):
+    """Give each of `indices` the key of its new priority (of repeats, the last one).
+
+    Returns the new (stale, log, log_pos) and how many of the indices were not stored before.
+    """
+    writes = _last_writes(indices)
+    indices, priorities = indices[writes], priorities[writes]
+    new_keys = _keys(priorities, indices)
+    leaving = np.zeros(log.size, dtype=np.bool_)  # log entries whose key is replaced
+    made_stale = np.empty(indices.size, dtype=np.int64)
+    n_stale = n_new = 0
+    for i, index in enumerate(indices):
+        if in_log[index]:  # changed before since the rebuild: its old key leaves the log
+            leaving[np.searchsorted(log, keys[index])] = True
+        elif (
+            keys[index] != NOT_STORED
+        ):  # first change since the rebuild: its snapshot entry goes stale
+            made_stale[n_stale] = np.searchsorted(snapshot, keys[index])
+            n_stale += 1
+        else:
+            n_new += 1
+        keys[index], in_log[index] = new_keys[i], True
+    stale = _merge(stale, np.sort(made_stale[:n_stale]))[0]
+    # Either way the new key joins the log, with the number of snapshot entries below it.
+    arriving = np.sort(new_keys)
+    kept = ~leaving
+    log, arrived = _merge(log[kept], arriving)
+    merged_pos = np.empty(log.size, dtype=np.int64)
+    merged_pos[arrived] = np.searchsorted(snapshot, arriving)
+    merged_pos[~arrived] = log_pos[kept]
+    return stale, log, merged_pos, n_new
+
+
+@numba.njit(cache=True)
+def _rebuild(snapshot, stale, log):
+    """The true order as one sorted array: the snapshot's current entries merged with the log."""
+    merged = np.empty(snapshot.size - stale.size + log.size, dtype=np.int64)
+    i = j = s = 0  # the next snapshot entry, log entry and stale position
+    for k in range(merged.size):
+        while s < stale.size and stale[s] == i:  # skip the stale entries
+            i, s = i + 1, s + 1
+        if j == log.size or (i < snapshot.size and snapshot[i] < log[j]):
+            merged[k], i = snapshot[i], i + 1
+        else:
+            merged[k], j = log[j], j + 1
+    return merged
+
+
+@numba.njit(cache=True)
+def _select(snapshot, stale, log, log_pos, positions):
+    """Indices at the given 0-based positions (rank - 1) of the true order: the snapshot without
+    its stale entries, merged with the log."""
+    # Where each log entry sits in the true order: the log entries before it, plus the snapshot
+    # entries before it (log_pos) that are still current. Both are sorted: one forward sweep.
+    log_at = np.empty(log.size, dtype=np.int64)
+    stale_before = 0
+    for j in range(log.size):
+        while stale_before < stale.size and stale[stale_before] < log_pos[j]:
+            stale_before += 1
+        log_at[j] = j + log_pos[j] - stale_before
+    # With the stale positions s_i sorted, s_i - i counts the current entries before s_i, so the
+    # q-th current snapshot entry (0-based) sits at q + #{i : s_i - i <= q}.
+    current_before = stale - np.arange(stale.size)
+    indices = np.empty(positions.size, dtype=np.int64)
+    for k, position in enumerate(positions):
+        before = np.searchsorted(log_at, position)  # log entries ahead of this position
+        if before < log.size and log_at[before] == position:
+            key = log[before]
+        else:
+            q = position - before
+            key = snapshot[q + np.searchsorted(current_before, q, side="right")]
+        indices[k] = key & 0xFFFFFFFF  # the index is the key's low 32 bits
+    return indices
+
+
+@numba.njit(cache=True)
+def _sample_ranked(cumulative, alpha, snapshot, stale, log, log_pos, uniforms):
+    """Stratified over the rank distribution: (indices, probabilities) of the draws."""
+    total = cumulative[-1]
+    # cumulative[r] sums the weights of positions 0..r, so position r covers
+    # [cumulative[r - 1], cumulative[r]): side="right" finds it. A value rounded up to the total
+    # would fall past the end.
+    positions = np.searchsorted(cumulative, _stratified(total, uniforms), side="right")
+    positions = np.minimum(positions, cumulative.size - 1)
+    indices = _select(snapshot, stale, log, log_pos, positions)
+    return indices, (positions + 1.0) ** -alpha / total
 
 
 class RankedPriorities:
@@ -210,19 +339,17 @@ class RankedPriorities:
             raise ValueError(f"alpha must be finite and >= 0, got {alpha}")
         self.capacity = int(capacity)
         self.alpha = float(alpha)
-        # Rebuilding costs O(N) and a long log O(log length) per step: balance near sqrt(N).
+        # A rebuild costs O(N), a step O(B log N + log length): balance the two near sqrt(N).
         self.rebuild_every = rebuild_every or max(128, 4 * int(np.sqrt(self.capacity)))
         # Z for n stored entries is cumulative[n - 1].
         self.cumulative = np.cumsum(self._rank_weights(np.arange(self.capacity)))
-        self.priorities = np.zeros(self.capacity, dtype=np.float32)
-        self.keys = np.zeros(self.capacity, dtype=np.int64)  # current key of each index
-        self.stored = np.zeros(self.capacity, dtype=bool)
+        self.keys = np.full(self.capacity, NOT_STORED)  # the current key of each index
         self.count = 0
         self.in_log = np.zeros(self.capacity, dtype=bool)  # is the current key in the log?
         self.snapshot = np.zeros(0, dtype=np.int64)
         self.stale = np.zeros(0, dtype=np.int64)  # positions in snapshot no longer current
         self.log = np.zeros(0, dtype=np.int64)
-        self.log_pos = np.zeros(0, dtype=np.int64)  # where each log key would sit in snapshot
+        self.log_pos = np.zeros(0, dtype=np.int64)  # snapshot entries below each log key
 
     def __len__(self) -> int:
         return self.count
@@ -230,93 +357,46 @@ class RankedPriorities:
     def __getitem__(self, indices) -> np.ndarray:
         indices = np.asarray(indices)
         _check_indices(indices, self.capacity)
-        return self.priorities[indices]
+        return _priorities(self.keys[indices])
 
     def _rank_weights(self, positions) -> np.ndarray:
         """rank^-alpha for 0-based positions (rank = position + 1)."""
         return (positions + 1.0) ** -self.alpha
 
     def update(self, indices, priorities) -> None:
-        indices, priorities = _last_writes(*_as_update(indices, priorities, self.capacity))
+        indices, priorities = _as_update(indices, priorities, self.capacity)
         priorities = priorities.astype(np.float32)
         if indices.size and not priorities.max() < np.inf:
             raise ValueError("priorities must fit in float32")
-        new_keys = _keys(priorities, indices)
-        old_keys, in_log = self.keys[indices], self.in_log[indices]
-        # An entry that changed before since the rebuild leaves the log ...
-        if in_log.any():
-            stays = np.ones(self.log.size, dtype=bool)
-            stays[np.searchsorted(self.log, old_keys[in_log])] = False
-            self.log, self.log_pos = self.log[stays], self.log_pos[stays]
-        # ... one that did not makes its snapshot entry stale.
-        in_snapshot = self.stored[indices] & ~in_log
-        if in_snapshot.any():
-            stale = np.searchsorted(self.snapshot, old_keys[in_snapshot])
-            self.stale = np.sort(np.concatenate([self.stale, stale]))
-        # Either way its new key joins the log.
-        self.count += indices.size - int(np.count_nonzero(self.stored[indices]))
-        self.stored[indices] = self.in_log[indices] = True
-        self.priorities[indices], self.keys[indices] = priorities, new_keys
-        new_keys.sort()
-        self.log, self.log_pos = _insert(
-            self.log, self.log_pos, new_keys, np.searchsorted(self.snapshot, new_keys)
-        )
+        self.stale, self.log, self.log_pos, n_new = _change_keys(
+            self.keys, self.in_log, self.snapshot, self.stale, self.log,
+            self.log_pos, indices, priorities,
+        )  # fmt: skip
+        self.count += n_new
         if self.log.size > self.rebuild_every:
             self._rebuild()
 
-    def _log_positions(self) -> np.ndarray:
-        """Where each log entry sits in the true order (0-based): the log entries before it plus
-        the snapshot entries before it that are still current."""
-        current_before = self.log_pos - np.searchsorted(self.stale, self.log_pos)
-        return np.arange(self.log.size) + current_before
-
     def _rebuild(self) -> None:
         """Merge the log into the snapshot: O(N), since both are sorted."""
-        from_log = np.zeros(self.count, dtype=bool)
-        from_log[self._log_positions()] = True
-        current = np.ones(self.snapshot.size, dtype=bool)
-        current[self.stale] = False
-        snapshot = np.empty(self.count, dtype=np.int64)
-        snapshot[from_log] = self.log
-        snapshot[~from_log] = self.snapshot[current]
-        self.snapshot = snapshot
+        self.snapshot = _rebuild(self.snapshot, self.stale, self.log)
+        self.in_log[self.log & 0xFFFFFFFF] = False
         self.stale = np.zeros(0, dtype=np.int64)
         self.log = np.zeros(0, dtype=np.int64)
         self.log_pos = np.zeros(0, dtype=np.int64)
-        self.in_log[:] = False
-
-    def _select(self, positions) -> np.ndarray:
-        """Indices at the given 0-based positions of the true order (rank - 1)."""
-        keys = np.empty(positions.shape, dtype=np.int64)
-        log_at = self._log_positions()
-        before = np.searchsorted(log_at, positions)  # log entries ahead of each position
-        from_log = before < self.log.size
-        from_log[from_log] = log_at[before[from_log]] == positions[from_log]
-        keys[from_log] = self.log[before[from_log]]
-        # The others are the q-th current snapshot entry. With stale positions s_i sorted,
-        # s_i - i counts the current entries before s_i, so entry q sits at q + #{i: s_i - i <= q}.
-        rest = ~from_log
-        q = positions[rest] - before[rest]
-        current_before = self.stale - np.arange(self.stale.size)
-        keys[rest] = self.snapshot[q + np.searchsorted(current_before, q, side="right")]
-        return _index(keys)
 
     def sample(self, batch_size: int, rng: np.random.Generator):
         """(indices, probabilities): draw j is a rank from the j-th of batch_size equal slices."""
         if self.count == 0:
             raise ValueError("cannot sample before any priority is stored")
-        cumulative = self.cumulative[: self.count]
-        total = cumulative[-1]
-        values = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
-        # side="right": v in [cumulative[r-1], cumulative[r]) draws position r; a v rounded up
-        # to total would fall off the end.
-        positions = np.minimum(np.searchsorted(cumulative, values, side="right"), self.count - 1)
-        return self._select(positions), self._rank_weights(positions) / total
+        return _sample_ranked(
+            self.cumulative[: self.count], self.alpha, self.snapshot, self.stale, self.log,
+            self.log_pos, rng.random(batch_size),
+        )  # fmt: skip
 
     def ranks(self) -> np.ndarray:
         """1-based rank of every stored index (0 where none is stored), by a full sort."""
-        indices = np.flatnonzero(self.stored)
-        order = indices[np.argsort(_keys(self.priorities[indices], indices))]
+        indices = np.flatnonzero(self.keys != NOT_STORED)
+        order = indices[np.argsort(self.keys[indices])]
         ranks = np.zeros(self.capacity, dtype=np.int64)
         ranks[order] = np.arange(1, order.size + 1)
         return ranks
