@@ -1,7 +1,15 @@
 """Priority data structures for prioritized experience replay (Schaul et al. 2016).
 
-Two structures, one per PER variant. Both are vectorized over a batch: one call samples a whole
-minibatch and one call updates its priorities.
+Two structures, one per PER variant. Each call handles a whole minibatch: one call samples it,
+one call updates its priorities.
+
+The work is done by short loops compiled with numba (`@numba.njit`): they read as plain Python and
+run as machine code. A tree walk is a chain of dependent scalar steps; numpy can only vectorize it
+across the batch, one call per tree level, and a numpy call costs about a microsecond however small
+its array. The numpy-only version of this module took 51 us per sample-and-update step of SumTree
+at N = 1e4, B = 32; the compiled loops take about 7 us (benchmarks/bench_sumtree.py). The methods
+validate their input in Python and pass contiguous int64 / float64 arrays on, so each loop is
+compiled once, on first use (about 10 s for all of them), and cached in __pycache__.
 
 SumTree (proportional PER)
     A complete binary tree stored in one array. The leaves hold the priorities, every parent holds
@@ -10,9 +18,6 @@ SumTree (proportional PER)
     the left child's sum, otherwise subtract that sum and go right. Update and search cost
     O(log capacity) each. Parents are always recomputed as left + right from fresh children (never
     by adding a delta), so rounding errors cannot accumulate in the root.
-    Every numpy call costs about a microsecond however small its array, so a batch should take
-    few of them: the top 10 levels (1023 nodes) are recomputed whole, one call per level, and
-    searched with one prefix sum over their widest level; only deeper levels go node by node.
 
 RankedPriorities (rank-based PER)
     Samples rank k (1 = largest priority) with probability k^-alpha / sum_j j^-alpha. That
@@ -22,10 +27,11 @@ RankedPriorities (rank-based PER)
 
     The paper keeps a binary heap and, like its authors' code, reads the heap array as if it were
     sorted, re-sorting every 100 updates; between re-sorts the ranks (and so the importance
-    weights) are wrong. A balanced search tree is exact but costs a Python-level operation per
+    weights) are wrong. A balanced search tree with subtree sizes would be exact, but it is long,
+    fiddly code (rotations or splits), and in pure Python it costs an interpreted operation per
     element (sortedcontainers.SortedList: about 3.4 ms per step at N = 1e6, B = 256 here).
 
-    This class is exact and vectorized. It keeps
+    This class is exact and needs only sorted arrays, merges and binary searches. It keeps
       - a *snapshot*: every stored key, sorted, as it was at the last rebuild;
       - a *log*: the current keys of the entries that changed since then, sorted;
       - the positions of the snapshot entries those changes made *stale*, sorted.
@@ -34,13 +40,14 @@ RankedPriorities (rank-based PER)
     log grows past `rebuild_every` entries, it is merged into a new snapshot in O(N).
     Cost per step (sample B, then update B): O(B log N + L) for a log of L <= rebuild_every
     entries, plus the O(N) rebuild every ~rebuild_every / B steps; the ranks are exact at every
-    call. Memory: about 30 bytes per slot. Measured here (benchmarks/bench_sumtree.py), a step
-    of sample and update takes about 70 us at N = 1e4, B = 32 and 590 us at N = 1e6, B = 256,
-    against 51 us and 144 us for SumTree: exact ranks cost 1.4x to 4x a sum tree.
+    call, whenever the rebuilds come. Memory: 25 bytes per slot. Measured here
+    (benchmarks/bench_sumtree.py), a step of sample and update takes about 32 us at N = 1e4,
+    B = 32 and 500 us at N = 1e6, B = 256, against 7 us and 62 us for SumTree. At 1e6 most of it
+    is cache misses: binary searches in an 8 MB snapshot and an 8 MB table of cumulative weights.
 
     A key packs (priority, index) into one int64 whose ascending order is rank order: priority
     descending, ties broken by the smaller index. Priorities are rounded to float32 for that
-    (the precision of the TD errors they come from).
+    (the precision of the TD errors they come from), and read back from the keys.
 """
 
 import numba
@@ -94,8 +101,7 @@ def _check_indices(indices, capacity):
         raise IndexError(f"indices must lie in [0, {capacity})")
 
 
-# The two loops below are the whole sum tree. They are plain Python, compiled by numba: a tree
-# walk is a chain of dependent scalar steps, which numpy cannot vectorize across levels.
+# The sum tree's loops (and the stratified draws that RankedPriorities shares).
 
 
 @numba.njit(cache=True)
@@ -145,6 +151,7 @@ def _find_leaves(tree, size, values):
 
 @numba.njit(cache=True)
 def _sample_leaves(tree, size, uniforms):
+    """Stratified draws of leaves: the whole batch in one compiled call."""
     return _find_leaves(tree, size, _stratified(tree[1], uniforms))
 
 
@@ -253,11 +260,11 @@ def _change_keys(keys, in_log, snapshot, stale, log, log_pos, indices, prioritie
     made_stale = np.empty(indices.size, dtype=np.int64)
     n_stale = n_new = 0
     for i, index in enumerate(indices):
-        if in_log[index]:  # changed before since the rebuild: its old key leaves the log
+        if in_log[index]:
+            # changed before since the rebuild: its old key leaves the log
             leaving[np.searchsorted(log, keys[index])] = True
-        elif (
-            keys[index] != NOT_STORED
-        ):  # first change since the rebuild: its snapshot entry goes stale
+        elif keys[index] != NOT_STORED:
+            # the first change since the rebuild: its snapshot entry goes stale
             made_stale[n_stale] = np.searchsorted(snapshot, keys[index])
             n_stale += 1
         else:

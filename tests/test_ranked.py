@@ -190,6 +190,45 @@ def test_property_long_numpy_update_sequences(capacity, n_steps, max_batch, alph
     assert_matches_reference(ranked, ref)
 
 
+@PROPERTY_SETTINGS
+@given(update_sequences(), st.integers(1, 12), st.integers(1, 50), st.integers(0, 2**32 - 1))
+def test_property_any_rebuild_schedule(case, rebuild_every, batch_size, seed):
+    # a small rebuild_every puts rebuilds between (and stale entries across) these short sequences
+    capacity, batches = case
+    rng = np.random.default_rng(seed)
+    ranked = RankedPriorities(capacity, 0.7, rebuild_every=rebuild_every)
+    ref = Reference(capacity, 0.7)
+    for batch in batches:
+        indices, priorities = zip(*batch)
+        ranked.update(list(indices), list(priorities))
+        ref.update(indices, priorities)
+        assert_matches_reference(ranked, ref)
+        assert_valid_sample(ranked, ref, batch_size, rng)
+
+
+def test_rebuild_schedule_never_changes_a_draw():
+    # The order is exact with or without rebuilds, so from the same seed every schedule must draw
+    # exactly the same indices with exactly the same probabilities.
+    capacity, batch_size = 3000, 64
+    schedules = [1, 7, 200, None, 10**9]  # None: the default
+    structures = [RankedPriorities(capacity, 0.7, rebuild_every=r) for r in schedules]
+    rngs = [np.random.default_rng(12) for _ in schedules]
+    data = np.random.default_rng(13)
+    rebuilt = [0] * len(schedules)
+    for _ in range(150):
+        indices = data.integers(0, capacity, int(data.integers(1, 100)))
+        priorities = random_priorities(data, indices.size)
+        draws = []
+        for k, (ranked, rng) in enumerate(zip(structures, rngs)):
+            ranked.update(indices, priorities)
+            rebuilt[k] += ranked.log.size == 0  # a rebuild empties the log
+            draws.append(ranked.sample(batch_size, rng))
+        for drawn, probabilities in draws[1:]:
+            np.testing.assert_array_equal(drawn, draws[0][0])
+            np.testing.assert_array_equal(probabilities, draws[0][1])
+    assert rebuilt[0] > 100 and 0 < rebuilt[1] < rebuilt[0] and rebuilt[-1] == 0, rebuilt
+
+
 # ----------------------------------------------------------------------------
 # interleaved sampling and updating, long enough for many rebuilds
 # ----------------------------------------------------------------------------
