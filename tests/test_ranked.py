@@ -153,11 +153,20 @@ def update_sequences(draw):
 
 
 @PROPERTY_SETTINGS
-@given(update_sequences(), st.floats(0.0, 3.0), st.integers(1, 50), st.integers(0, 2**32 - 1))
-def test_property_updates_and_samples(case, alpha, batch_size, seed):
+@given(
+    update_sequences(),
+    st.floats(0.0, 3.0),
+    st.integers(1, 50),
+    st.integers(0, 2**32 - 1),
+    # None is the default; a small value puts rebuilds between, and stale entries across, these
+    # short sequences
+    st.one_of(st.none(), st.integers(1, 12)),
+)
+def test_property_updates_and_samples(case, alpha, batch_size, seed, rebuild_every):
     capacity, batches = case
     rng = np.random.default_rng(seed)
-    ranked, ref = RankedPriorities(capacity, alpha), Reference(capacity, alpha)
+    ranked = RankedPriorities(capacity, alpha, rebuild_every=rebuild_every)
+    ref = Reference(capacity, alpha)
     for batch in batches:
         indices, priorities = zip(*batch)
         ranked.update(list(indices), list(priorities))
@@ -188,22 +197,6 @@ def test_property_long_numpy_update_sequences(capacity, n_steps, max_batch, alph
             ranked, ref, int(rng.integers(1, 64)), rng, check_own_probabilities=False
         )
     assert_matches_reference(ranked, ref)
-
-
-@PROPERTY_SETTINGS
-@given(update_sequences(), st.integers(1, 12), st.integers(1, 50), st.integers(0, 2**32 - 1))
-def test_property_any_rebuild_schedule(case, rebuild_every, batch_size, seed):
-    # a small rebuild_every puts rebuilds between (and stale entries across) these short sequences
-    capacity, batches = case
-    rng = np.random.default_rng(seed)
-    ranked = RankedPriorities(capacity, 0.7, rebuild_every=rebuild_every)
-    ref = Reference(capacity, 0.7)
-    for batch in batches:
-        indices, priorities = zip(*batch)
-        ranked.update(list(indices), list(priorities))
-        ref.update(indices, priorities)
-        assert_matches_reference(ranked, ref)
-        assert_valid_sample(ranked, ref, batch_size, rng)
 
 
 def test_rebuild_schedule_never_changes_a_draw():
