@@ -83,8 +83,8 @@ def _as_update(indices, priorities, capacity):
 
 @numba.njit(cache=True)
 def _first_problem(indices, priorities, capacity):
-    """ "index" if an index lies outside [0, capacity), else "priority" if a priority is negative,
-    NaN or infinite, else ""."""
+    """The first check an update fails: "index" (an index outside [0, capacity)), else
+    "priority" (a negative, NaN or infinite priority), else "" (none)."""
     for index in indices:
         if not 0 <= index < capacity:
             return "index"
@@ -324,6 +324,12 @@ def _select(snapshot, stale, log, log_pos, positions):
 
 
 @numba.njit(cache=True)
+def _rank_weights(positions, alpha):
+    """rank^-alpha for 0-based positions (rank = position + 1)."""
+    return (positions + 1.0) ** -alpha
+
+
+@numba.njit(cache=True)
 def _sample_ranked(cumulative, alpha, snapshot, stale, log, log_pos, uniforms):
     """Stratified over the rank distribution: (indices, probabilities) of the draws."""
     total = cumulative[-1]
@@ -333,7 +339,7 @@ def _sample_ranked(cumulative, alpha, snapshot, stale, log, log_pos, uniforms):
     positions = np.searchsorted(cumulative, _stratified(total, uniforms), side="right")
     positions = np.minimum(positions, cumulative.size - 1)
     indices = _select(snapshot, stale, log, log_pos, positions)
-    return indices, (positions + 1.0) ** -alpha / total
+    return indices, _rank_weights(positions, alpha) / total
 
 
 class RankedPriorities:
@@ -349,7 +355,7 @@ class RankedPriorities:
         # A rebuild costs O(N), a step O(B log N + log length): balance the two near sqrt(N).
         self.rebuild_every = rebuild_every or max(128, 4 * int(np.sqrt(self.capacity)))
         # Z for n stored entries is cumulative[n - 1].
-        self.cumulative = np.cumsum(self._rank_weights(np.arange(self.capacity)))
+        self.cumulative = np.cumsum(_rank_weights(np.arange(self.capacity), self.alpha))
         self.keys = np.full(self.capacity, NOT_STORED)  # the current key of each index
         self.count = 0
         self.in_log = np.zeros(self.capacity, dtype=bool)  # is the current key in the log?
@@ -365,10 +371,6 @@ class RankedPriorities:
         indices = np.asarray(indices)
         _check_indices(indices, self.capacity)
         return _priorities(self.keys[indices])
-
-    def _rank_weights(self, positions) -> np.ndarray:
-        """rank^-alpha for 0-based positions (rank = position + 1)."""
-        return (positions + 1.0) ** -self.alpha
 
     def update(self, indices, priorities) -> None:
         indices, priorities = _as_update(indices, priorities, self.capacity)
@@ -414,5 +416,5 @@ class RankedPriorities:
         probabilities = np.zeros(self.capacity)
         stored = ranks > 0
         total = self.cumulative[self.count - 1]
-        probabilities[stored] = self._rank_weights(ranks[stored] - 1) / total
+        probabilities[stored] = _rank_weights(ranks[stored] - 1, self.alpha) / total
         return probabilities
