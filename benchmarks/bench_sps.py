@@ -1,6 +1,6 @@
 """Steps per second of the three scripts on Hopper-v5, and what prioritized replay costs.
 
-    python benchmarks/bench_sps.py            # about 10 minutes on 2 cores
+    python benchmarks/bench_sps.py            # about 15 minutes on 2 cores
     python benchmarks/bench_sps.py --quick    # one round, shorter runs
 
 Three measurements, all in this one run, so that their ratios share the machine's state:
@@ -8,7 +8,8 @@ Three measurements, all in this one run, so that their ratios share the machine'
 1. End to end: each script as a subprocess for `learning_starts + steps` steps, at the paper's
    defaults and at buffer 1e6 / batch 256. Steady-state SPS comes from two rows of progress.csv
    after learning has started (its `sps` column is a running average, so the wall time at a row is
-   global_step / sps). The scripts alternate, round after round, and each one's median is kept.
+   global_step / sps). The scripts alternate, round after round, in a rotating order. Each
+   script's SPS is the median of its rounds, and PER / uniform the median of the rounds' ratios.
 2. The floor: a bare PyTorch loop of the same networks and update on random tensors (no
    environment, no replay), the least a training step can cost here.
 3. Replay at a full buffer. A short end-to-end run never fills a 1e6 buffer, and the rank-based
@@ -132,7 +133,7 @@ def main():
     parser.add_argument("--quick", action="store_true", help="one round of shorter runs")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of every run")
     args = parser.parse_args()
-    rounds, steps = (1, 1500) if args.quick else (3, 3000)
+    rounds, steps = (1, 1500) if args.quick else (5, 3000)
     configs = {
         "defaults (buffer 1e4, batch 32)": ([], 10_000, 32),
         "buffer 1e6, batch 256": (
@@ -145,32 +146,38 @@ def main():
     print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
     for name, (flags, buffer_size, batch_size) in configs.items():
         sps = {script: [] for script in SCRIPTS}
-        for _ in range(rounds):
-            for script in SCRIPTS:  # alternate, so drift in the machine hits all three alike
+        for r in range(rounds):
+            # Alternate, so that drift in the machine hits all three alike, and rotate, so that
+            # no script always runs first.
+            for script in SCRIPTS[r % 3 :] + SCRIPTS[: r % 3]:
                 sps[script].append(run_script(script, flags, learning_starts, steps, args.threads))
         median = {script: statistics.median(values) for script, values in sps.items()}
+        # PER / uniform within each round, where the two ran minutes apart; then the median.
+        ratio = {
+            script: statistics.median(p / u for p, u in zip(sps[script], sps["ddpg_uniform"]))
+            for script in SCRIPTS
+        }
         floor = floor_step_time(batch_size, args.threads)
         replay = {script: replay_step_time(script, buffer_size, batch_size) for script in SCRIPTS}
         uniform_step = 1 / median["ddpg_uniform"]
         print(f"\n{name}: {rounds} rounds of {steps} steps after {learning_starts}")
         print(f"  floor (bare update loop): {floor * 1e3:.2f} ms per step")
         header = "script", "SPS", "ms/step", "x floor", "PER/uniform", "full-buffer replay ms"
-        print("  {:<24}{:>8}{:>9}{:>9}{:>13}{:>23}".format(*header))
+        print("  {:<24}{:>8}{:>9}{:>9}{:>13}{:>23}   SPS of each round".format(*header))
         for script in SCRIPTS:
             step = 1 / median[script]
-            ratio = median[script] / median["ddpg_uniform"]
+            rounds_sps = " ".join(f"{value:.1f}" for value in sps[script])
             print(
                 f"  {script:<24}{median[script]:8.1f}{step * 1e3:9.2f}{step / floor:9.2f}"
-                f"{ratio:13.3f}{replay[script] * 1e3:23.3f}"
+                f"{ratio[script]:13.3f}{replay[script] * 1e3:23.3f}   {rounds_sps}"
             )
         for script in SCRIPTS[1:]:
-            ratio = median[script] / median["ddpg_uniform"]
             extra = replay[script] - replay["ddpg_uniform"]
             projected = uniform_step / (uniform_step + extra)
-            verdict = "PASS" if min(ratio, projected) >= BARS[name] else "FAIL"
+            verdict = "PASS" if min(ratio[script], projected) >= BARS[name] else "FAIL"
             print(
-                f"  {script} / uniform: {ratio:.3f} measured, {projected:.3f} projected at a full"
-                f" buffer; bar >= {BARS[name]}: {verdict}"
+                f"  {script} / uniform: {ratio[script]:.3f} measured (median of the rounds),"
+                f" {projected:.3f} projected at a full buffer; bar >= {BARS[name]}: {verdict}"
             )
         two = statistics.median(
             run_script("ddpg_uniform", flags, learning_starts, steps, threads=2)
