@@ -279,11 +279,11 @@ class ReplayBuffer:
         # Importance sampling: weights undo the bias of replaying by priority (fully at beta = 1).
         weights = (len(self) * probabilities) ** -beta
         weights /= weights.max()  # normalise by the batch's largest weight: weights <= 1
-        weights = torch.as_tensor(weights, dtype=torch.float32, device=self.device)
+        weights = torch.as_tensor(weights.astype(np.float32), device=self.device)
         return self._batch(indices), weights, indices
 
     def update_priorities(self, indices, td_errors):
-        priorities = np.abs(torch.as_tensor(td_errors).detach().cpu().numpy())
+        priorities = np.abs(torch.as_tensor(td_errors).numpy(force=True))
         self.priorities.update(indices, priorities)
         self.max_priority = max(self.max_priority, float(priorities.max()))
 

@@ -54,15 +54,17 @@ import numba
 import numpy as np
 
 
-def _as_update(indices, priorities, capacity):
+def _as_update(indices, priorities, capacity, largest=np.inf):
     """Validate an update and return it as (int64 indices, float64 priorities), 1-D.
 
     Raises before anything is changed: TypeError for non-integer indices, ValueError for
-    mismatched shapes or a negative, NaN or infinite priority, IndexError for an index outside
-    [0, capacity).
+    mismatched shapes or a priority that is negative, NaN, infinite or above `largest`,
+    IndexError for an index outside [0, capacity).
     """
-    indices = np.array(indices, ndmin=1, copy=None)  # no copy of an array that is already 1-D
-    priorities = np.array(priorities, dtype=np.float64, ndmin=1, copy=None)
+    # Contiguous and at least 1-D, int64 and float64: the one signature the compiled loops are
+    # built for. Arrays that are that already are not copied.
+    indices = np.ascontiguousarray(indices)
+    priorities = np.ascontiguousarray(priorities, dtype=np.float64)
     if indices.size and indices.dtype.kind not in "iu":
         raise TypeError(f"indices must be integers, got dtype {indices.dtype}")
     if indices.ndim != 1 or priorities.shape != indices.shape:
@@ -70,27 +72,32 @@ def _as_update(indices, priorities, capacity):
             f"indices and priorities must be 1-D of the same length, got shapes "
             f"{indices.shape} and {priorities.shape}"
         )
-    # contiguous int64 and float64: the one signature the compiled loops are built for
-    indices = np.ascontiguousarray(indices, dtype=np.int64)
-    priorities = np.ascontiguousarray(priorities)
-    problem = _first_problem(indices, priorities, capacity)
+    if indices.dtype != np.int64:
+        indices = indices.astype(np.int64)
+    problem = _first_problem(indices, priorities, capacity, largest)
     if problem == "index":
         raise IndexError(f"indices must lie in [0, {capacity})")
     if problem == "priority":
         raise ValueError("priorities must be finite and non-negative")
+    if problem == "too large":
+        raise ValueError(f"priorities must be at most {largest:g}")
     return indices, priorities
 
 
 @numba.njit(cache=True)
-def _first_problem(indices, priorities, capacity):
+def _first_problem(indices, priorities, capacity, largest):
     """The first check an update fails: "index" (an index outside [0, capacity)), else
-    "priority" (a negative, NaN or infinite priority), else "" (none)."""
+    "priority" (a negative, NaN or infinite priority), else "too large" (a priority above
+    largest), else "" (none)."""
     for index in indices:
         if not 0 <= index < capacity:
             return "index"
     for priority in priorities:
         if not 0 <= priority < np.inf:  # False for NaN too
             return "priority"
+    for priority in priorities:
+        if priority > largest:
+            return "too large"
     return ""
 
 
@@ -199,6 +206,7 @@ class SumTree:
         return _sample_leaves(self.tree, self.size, rng.random(batch_size))
 
 
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # keys hold priorities as float32
 NOT_STORED = -1  # the key of an index that holds no priority; real keys are positive
 
 
@@ -254,7 +262,8 @@ def _change_keys(keys, in_log, snapshot, stale, log, log_pos, indices, prioritie
     Returns the new (stale, log, log_pos) and how many of the indices were not stored before.
     """
     writes = _last_writes(indices)
-    indices, priorities = indices[writes], priorities[writes]
+    indices = indices[writes]
+    priorities = priorities[writes].astype(np.float32)  # the precision the keys hold
     new_keys = _keys(priorities, indices)
     leaving = np.zeros(log.size, dtype=np.bool_)  # log entries whose key is replaced
     made_stale = np.empty(indices.size, dtype=np.int64)
@@ -373,10 +382,7 @@ class RankedPriorities:
         return _priorities(self.keys[indices])
 
     def update(self, indices, priorities) -> None:
-        indices, priorities = _as_update(indices, priorities, self.capacity)
-        priorities = priorities.astype(np.float32)
-        if indices.size and not priorities.max() < np.inf:
-            raise ValueError("priorities must fit in float32")
+        indices, priorities = _as_update(indices, priorities, self.capacity, FLOAT32_MAX)
         self.stale, self.log, self.log_pos, n_new = _change_keys(
             self.keys, self.in_log, self.snapshot, self.stale, self.log,
             self.log_pos, indices, priorities,

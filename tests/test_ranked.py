@@ -412,6 +412,7 @@ BAD_UPDATES = [
     ([0, 4], [1.0, -1e-300], ValueError),
     ([0, 4], [1.0, np.nan], ValueError),
     ([0, 4], [1.0, np.inf], ValueError),
+    ([0, 4], [1.0, 1e39], ValueError),  # beyond float32, the precision of the keys
     (4, np.nan, ValueError),
     ([4, -1], [1.0, 1.0], IndexError),
     ([4, CAPACITY], [1.0, 1.0], IndexError),
