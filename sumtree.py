@@ -7,7 +7,7 @@ The work is done by short loops compiled with numba (`@numba.njit`): they read a
 run as machine code. A tree walk is a chain of dependent scalar steps; numpy can only vectorize it
 across the batch, one call per tree level, and a numpy call costs about a microsecond however small
 its array. The numpy-only version of this module took 51 us per sample-and-update step of SumTree
-at N = 1e4, B = 32; the compiled loops take about 7 us (benchmarks/bench_sumtree.py). The methods
+at N = 1e4, B = 32; the compiled loops take about 6 us (benchmarks/bench_sumtree.py). The methods
 validate their input in Python and pass contiguous int64 / float64 arrays on, so each loop is
 compiled once, on first use (about 10 s for all of them), and cached in __pycache__.
 
@@ -41,8 +41,8 @@ RankedPriorities (rank-based PER)
     Cost per step (sample B, then update B): O(B log N + L) for a log of L <= rebuild_every
     entries, plus the O(N) rebuild every ~rebuild_every / B steps; the ranks are exact at every
     call, whenever the rebuilds come. Memory: 25 bytes per slot. Measured here
-    (benchmarks/bench_sumtree.py), a step of sample and update takes about 32 us at N = 1e4,
-    B = 32 and 500 us at N = 1e6, B = 256, against 7 us and 62 us for SumTree. At 1e6 most of it
+    (benchmarks/bench_sumtree.py), a step of sample and update takes about 26 us at N = 1e4,
+    B = 32 and 450 us at N = 1e6, B = 256, against 6 us and 56 us for SumTree. At 1e6 most of it
     is cache misses: binary searches in an 8 MB snapshot and an 8 MB table of cumulative weights.
 
     A key packs (priority, index) into one int64 whose ascending order is rank order: priority
