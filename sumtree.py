@@ -87,15 +87,14 @@ def _as_update(indices, priorities, capacity, largest=np.inf):
 @numba.njit(cache=True)
 def _first_problem(indices, priorities, capacity, largest):
     """The first check an update fails: "index" (an index outside [0, capacity)), else
-    "priority" (a negative, NaN or infinite priority), else "too large" (a priority above
-    largest), else "" (none)."""
+    "priority" (a negative, NaN or infinite priority) or "too large" (a priority above largest),
+    whichever comes first, else "" (none)."""
     for index in indices:
         if not 0 <= index < capacity:
             return "index"
     for priority in priorities:
         if not 0 <= priority < np.inf:  # False for NaN too
             return "priority"
-    for priority in priorities:
         if priority > largest:
             return "too large"
     return ""
@@ -208,6 +207,7 @@ class SumTree:
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)  # keys hold priorities as float32
 NOT_STORED = -1  # the key of an index that holds no priority; real keys are positive
+INDEX_BITS = 0xFFFFFFFF  # a key's low 32 bits hold its index
 
 
 def _priorities(keys):
@@ -328,7 +328,7 @@ def _select(snapshot, stale, log, log_pos, positions):
         else:
             q = position - before
             key = snapshot[q + np.searchsorted(current_before, q, side="right")]
-        indices[k] = key & 0xFFFFFFFF  # the index is the key's low 32 bits
+        indices[k] = key & INDEX_BITS
     return indices
 
 
@@ -394,7 +394,7 @@ class RankedPriorities:
     def _rebuild(self) -> None:
         """Merge the log into the snapshot: O(N), since both are sorted."""
         self.snapshot = _rebuild(self.snapshot, self.stale, self.log)
-        self.in_log[self.log & 0xFFFFFFFF] = False
+        self.in_log[self.log & INDEX_BITS] = False
         self.stale = np.zeros(0, dtype=np.int64)
         self.log = np.zeros(0, dtype=np.int64)
         self.log_pos = np.zeros(0, dtype=np.int64)
