@@ -54,15 +54,13 @@ import numba
 import numpy as np
 
 
-def _as_update(indices, priorities, capacity, largest=np.inf):
-    """Validate an update and return it as (int64 indices, float64 priorities), 1-D.
+def _as_update(indices, priorities):
+    """An update as (int64 indices, float64 priorities), 1-D and contiguous: the one signature
+    the compiled loops are built for. Arrays that are that already are not copied.
 
-    Raises before anything is changed: TypeError for non-integer indices, ValueError for
-    mismatched shapes or a priority that is negative, NaN, infinite or above `largest`,
-    IndexError for an index outside [0, capacity).
+    TypeError for non-integer indices, ValueError for mismatched shapes. The values are checked
+    by the compiled update itself (`_first_problem`), before it changes anything.
     """
-    # Contiguous and at least 1-D, int64 and float64: the one signature the compiled loops are
-    # built for. Arrays that are that already are not copied.
     indices = np.ascontiguousarray(indices)
     priorities = np.ascontiguousarray(priorities, dtype=np.float64)
     if indices.size and indices.dtype.kind not in "iu":
@@ -74,14 +72,19 @@ def _as_update(indices, priorities, capacity, largest=np.inf):
         )
     if indices.dtype != np.int64:
         indices = indices.astype(np.int64)
-    problem = _first_problem(indices, priorities, capacity, largest)
+    return indices, priorities
+
+
+def _raise_for(problem, capacity, largest=np.inf):
+    """Raise the error for what _first_problem found, if anything: IndexError for an index
+    outside [0, capacity), ValueError for a negative, NaN or infinite priority or one above
+    largest."""
     if problem == "index":
         raise IndexError(f"indices must lie in [0, {capacity})")
     if problem == "priority":
         raise ValueError("priorities must be finite and non-negative")
     if problem == "too large":
         raise ValueError(f"priorities must be at most {largest:g}")
-    return indices, priorities
 
 
 @numba.njit(cache=True)
@@ -121,18 +124,23 @@ def _stratified(total, uniforms):
 
 
 @numba.njit(cache=True)
-def _set_leaves(tree, size, indices, priorities):
+def _set_leaves(tree, size, capacity, indices, priorities):
     """Write each priority into its leaf, then recompute the leaf's ancestors bottom up.
 
     In order, so of repeated indices the last write wins. Each parent is recomputed as the sum of
     its current children, never adjusted by a delta, so rounding errors cannot accumulate.
+    Returns what _first_problem finds, and changes nothing if it finds anything.
     """
+    problem = _first_problem(indices, priorities, capacity, np.inf)
+    if problem:
+        return problem
     for i in range(indices.size):
         node = size + indices[i]
         tree[node] = priorities[i]
         while node > 1:
             node >>= 1
             tree[node] = tree[2 * node] + tree[2 * node + 1]
+    return problem
 
 
 @numba.njit(cache=True)
@@ -183,8 +191,10 @@ class SumTree:
         return self.tree[self.size + indices]
 
     def update(self, indices, priorities) -> None:
-        indices, priorities = _as_update(indices, priorities, self.capacity)
-        _set_leaves(self.tree, self.size, indices, priorities)
+        indices, priorities = _as_update(indices, priorities)
+        _raise_for(
+            _set_leaves(self.tree, self.size, self.capacity, indices, priorities), self.capacity
+        )
 
     def find(self, values) -> np.ndarray:
         """For each v, the leaf i with prefix(i) <= v < prefix(i) + p_i (never a zero leaf)."""
@@ -232,20 +242,6 @@ def _keys(priorities, indices):
 
 
 @numba.njit(cache=True)
-def _merge(a, b):
-    """Sorted a and sorted b merged into one sorted array, and a mask of the entries from b."""
-    merged = np.empty(a.size + b.size, dtype=a.dtype)
-    from_b = np.zeros(merged.size, dtype=np.bool_)
-    i = j = 0
-    for k in range(merged.size):
-        if j == b.size or (i < a.size and a[i] <= b[j]):
-            merged[k], i = a[i], i + 1
-        else:
-            merged[k], from_b[k], j = b[j], True, j + 1
-    return merged, from_b
-
-
-@numba.njit(cache=True)
 def _last_writes(indices):
     """Positions in indices of the last write to each distinct index."""
     order = np.argsort(indices, kind="mergesort")  # stable: repeats stay in write order
@@ -256,38 +252,62 @@ def _last_writes(indices):
 
 
 @numba.njit(cache=True)
-def _change_keys(keys, in_log, snapshot, stale, log, log_pos, indices, priorities):
+def _merge_into(a, a_values, n, b, b_values):
+    """Merge sorted b into the sorted a[:n], in place, and move each entry's value along with it.
+
+    a and a_values must have room for n + b.size entries. The merge runs from the back, so every
+    entry of a is read before its slot is overwritten.
+    """
+    i, j = n - 1, b.size - 1
+    for k in range(n + b.size - 1, -1, -1):
+        if j < 0:
+            break  # a[:i + 1] is already in place
+        if i >= 0 and a[i] > b[j]:
+            a[k], a_values[k], i = a[i], a_values[i], i - 1
+        else:
+            a[k], a_values[k], j = b[j], b_values[j], j - 1
+
+
+@numba.njit(cache=True)
+def _change_keys(keys, in_log, snapshot, stale, n_stale, log, log_pos, n_log, indices, priorities):
     """Give each of `indices` the key of its new priority (of repeats, the last one).
 
-    Returns the new (stale, log, log_pos) and how many of the indices were not stored before.
+    Changes stale[:n_stale], log[:n_log] and log_pos[:n_log] in place, which must have room for
+    indices.size more entries. Returns what _first_problem finds (and then changes nothing), the
+    new lengths, and how many of the indices were not stored before.
     """
+    problem = _first_problem(indices, priorities, keys.size, FLOAT32_MAX)
+    if problem:
+        return problem, n_stale, n_log, 0
     writes = _last_writes(indices)
     indices = indices[writes]
     priorities = priorities[writes].astype(np.float32)  # the precision the keys hold
     new_keys = _keys(priorities, indices)
-    leaving = np.zeros(log.size, dtype=np.bool_)  # log entries whose key is replaced
+    leaving = np.zeros(n_log, dtype=np.bool_)  # log entries whose key is replaced
     made_stale = np.empty(indices.size, dtype=np.int64)
-    n_stale = n_new = 0
+    n_made = n_new = 0
     for i, index in enumerate(indices):
         if in_log[index]:
             # changed before since the rebuild: its old key leaves the log
-            leaving[np.searchsorted(log, keys[index])] = True
+            leaving[np.searchsorted(log[:n_log], keys[index])] = True
         elif keys[index] != NOT_STORED:
             # the first change since the rebuild: its snapshot entry goes stale
-            made_stale[n_stale] = np.searchsorted(snapshot, keys[index])
-            n_stale += 1
+            made_stale[n_made] = np.searchsorted(snapshot, keys[index])
+            n_made += 1
         else:
             n_new += 1
         keys[index], in_log[index] = new_keys[i], True
-    stale = _merge(stale, np.sort(made_stale[:n_stale]))[0]
+    made_stale = np.sort(made_stale[:n_made])
+    # Stale positions carry no values: each array stands in as its own.
+    _merge_into(stale, stale, n_stale, made_stale, made_stale)
+    kept = 0  # close the gaps the leaving keys leave
+    for j in range(n_log):
+        if not leaving[j]:
+            log[kept], log_pos[kept], kept = log[j], log_pos[j], kept + 1
     # Either way the new key joins the log, with the number of snapshot entries below it.
     arriving = np.sort(new_keys)
-    kept = ~leaving
-    log, arrived = _merge(log[kept], arriving)
-    merged_pos = np.empty(log.size, dtype=np.int64)
-    merged_pos[arrived] = np.searchsorted(snapshot, arriving)
-    merged_pos[~arrived] = log_pos[kept]
-    return stale, log, merged_pos, n_new
+    _merge_into(log, log_pos, kept, arriving, np.searchsorted(snapshot, arriving))
+    return problem, n_stale + n_made, kept + arriving.size, n_new
 
 
 @numba.njit(cache=True)
@@ -339,8 +359,17 @@ def _rank_weights(positions, alpha):
 
 
 @numba.njit(cache=True)
-def _sample_ranked(cumulative, alpha, snapshot, stale, log, log_pos, uniforms):
-    """Stratified over the rank distribution: (indices, probabilities) of the draws."""
+def _sample_ranked(
+    cumulative, count, alpha, snapshot, stale, n_stale, log, log_pos, n_log, uniforms
+):
+    """Stratified over the rank distribution of count entries: (indices, probabilities) of the
+    draws. The log and stale positions are log[:n_log], log_pos[:n_log] and stale[:n_stale]."""
+    cumulative, stale, log, log_pos = (
+        cumulative[:count],
+        stale[:n_stale],
+        log[:n_log],
+        log_pos[:n_log],
+    )
     total = cumulative[-1]
     # cumulative[r] sums the weights of positions 0..r, so position r covers
     # [cumulative[r - 1], cumulative[r]): side="right" finds it. A value rounded up to the total
@@ -369,9 +398,14 @@ class RankedPriorities:
         self.count = 0
         self.in_log = np.zeros(self.capacity, dtype=bool)  # is the current key in the log?
         self.snapshot = np.zeros(0, dtype=np.int64)
-        self.stale = np.zeros(0, dtype=np.int64)  # positions in snapshot no longer current
-        self.log = np.zeros(0, dtype=np.int64)
-        self.log_pos = np.zeros(0, dtype=np.int64)  # snapshot entries below each log key
+        # The log and the stale positions sit at the front of arrays with room to spare, so that
+        # an update changes them in place: log[:n_log], log_pos[:n_log] and stale[:n_stale].
+        # The log holds at most one key per index, and stale no more entries than the log.
+        room = min(self.rebuild_every + 64, self.capacity)
+        self.stale = np.empty(room, dtype=np.int64)  # positions in snapshot no longer current
+        self.log = np.empty(room, dtype=np.int64)
+        self.log_pos = np.empty(room, dtype=np.int64)  # snapshot entries below each log key
+        self.n_stale = self.n_log = 0
 
     def __len__(self) -> int:
         return self.count
@@ -382,30 +416,36 @@ class RankedPriorities:
         return _priorities(self.keys[indices])
 
     def update(self, indices, priorities) -> None:
-        indices, priorities = _as_update(indices, priorities, self.capacity, FLOAT32_MAX)
-        self.stale, self.log, self.log_pos, n_new = _change_keys(
-            self.keys, self.in_log, self.snapshot, self.stale, self.log,
-            self.log_pos, indices, priorities,
+        indices, priorities = _as_update(indices, priorities)
+        needed = min(self.n_log + indices.size, self.capacity)  # if every index joins the log
+        if needed > self.log.size:  # grow; np.resize keeps the entries in use
+            room = min(2 * needed, self.capacity)
+            self.stale, self.log, self.log_pos = (
+                np.resize(a, room) for a in (self.stale, self.log, self.log_pos)
+            )
+        problem, self.n_stale, self.n_log, n_new = _change_keys(
+            self.keys, self.in_log, self.snapshot, self.stale, self.n_stale, self.log,
+            self.log_pos, self.n_log, indices, priorities,
         )  # fmt: skip
+        _raise_for(problem, self.capacity, FLOAT32_MAX)
         self.count += n_new
-        if self.log.size > self.rebuild_every:
+        if self.n_log > self.rebuild_every:
             self._rebuild()
 
     def _rebuild(self) -> None:
         """Merge the log into the snapshot: O(N), since both are sorted."""
-        self.snapshot = _rebuild(self.snapshot, self.stale, self.log)
-        self.in_log[self.log & INDEX_BITS] = False
-        self.stale = np.zeros(0, dtype=np.int64)
-        self.log = np.zeros(0, dtype=np.int64)
-        self.log_pos = np.zeros(0, dtype=np.int64)
+        log = self.log[: self.n_log]
+        self.snapshot = _rebuild(self.snapshot, self.stale[: self.n_stale], log)
+        self.in_log[log & INDEX_BITS] = False
+        self.n_log = self.n_stale = 0
 
     def sample(self, batch_size: int, rng: np.random.Generator):
         """(indices, probabilities): draw j is a rank from the j-th of batch_size equal slices."""
         if self.count == 0:
             raise ValueError("cannot sample before any priority is stored")
         return _sample_ranked(
-            self.cumulative[: self.count], self.alpha, self.snapshot, self.stale, self.log,
-            self.log_pos, rng.random(batch_size),
+            self.cumulative, self.count, self.alpha, self.snapshot, self.stale, self.n_stale,
+            self.log, self.log_pos, self.n_log, rng.random(batch_size),
         )  # fmt: skip
 
     def ranks(self) -> np.ndarray:

@@ -214,7 +214,7 @@ def test_rebuild_schedule_never_changes_a_draw():
         draws = []
         for k, (ranked, rng) in enumerate(zip(structures, rngs)):
             ranked.update(indices, priorities)
-            rebuilt[k] += ranked.log.size == 0  # a rebuild empties the log
+            rebuilt[k] += ranked.n_log == 0  # a rebuild empties the log
             draws.append(ranked.sample(batch_size, rng))
         for drawn, probabilities in draws[1:]:
             np.testing.assert_array_equal(drawn, draws[0][0])
