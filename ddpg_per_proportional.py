@@ -290,7 +290,7 @@ class ReplayBuffer:
         # eps keeps every priority positive, so no transition becomes impossible to replay.
         priorities = np.abs(torch.as_tensor(td_errors).numpy(force=True)) + self.eps
         self.priorities.update(indices, priorities**self.alpha)
-        self.max_priority = max(self.max_priority, float(priorities.max()))
+        self.max_priority = max(self.max_priority, *priorities.tolist())
 
     def probabilities(self):
         """The probability with which one draw of sample picks each stored transition."""

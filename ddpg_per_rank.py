@@ -285,7 +285,7 @@ class ReplayBuffer:
     def update_priorities(self, indices, td_errors):
         priorities = np.abs(torch.as_tensor(td_errors).numpy(force=True))
         self.priorities.update(indices, priorities)
-        self.max_priority = max(self.max_priority, float(priorities.max()))
+        self.max_priority = max(self.max_priority, *priorities.tolist())
 
     def probabilities(self):
         """The probability with which one draw of sample picks each stored transition."""

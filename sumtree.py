@@ -92,9 +92,8 @@ def _first_problem(indices, priorities, capacity, largest):
     """The first check an update fails: "index" (an index outside [0, capacity)), else
     "priority" (a negative, NaN or infinite priority) or "too large" (a priority above largest),
     whichever comes first, else "" (none)."""
-    for index in indices:
-        if not 0 <= index < capacity:
-            return "index"
+    if not _all_within(indices, capacity):
+        return "index"
     for priority in priorities:
         if not 0 <= priority < np.inf:  # False for NaN too
             return "priority"
@@ -104,10 +103,18 @@ def _first_problem(indices, priorities, capacity, largest):
 
 
 def _check_indices(indices, capacity):
-    """IndexError unless every index lies in [0, capacity)."""
-    indices = np.asarray(indices)
-    if indices.size and (indices.min() < 0 or indices.max() >= capacity):
-        raise IndexError(f"indices must lie in [0, {capacity})")
+    """IndexError unless indices (an array of any shape) are integers in [0, capacity)."""
+    if indices.dtype.kind not in "iu" or not _all_within(indices.ravel(), capacity):
+        raise IndexError(f"indices must be integers in [0, {capacity})")
+
+
+@numba.njit(cache=True)
+def _all_within(indices, capacity):
+    """Does every index lie in [0, capacity)? One pass, where numpy's min and max take two."""
+    for index in indices:
+        if not 0 <= index < capacity:
+            return False
+    return True
 
 
 # The sum tree's loops (and the stratified draws that RankedPriorities shares).

@@ -436,6 +436,13 @@ def test_rejected_update_changes_nothing(indices, priorities, error):
     assert_valid_sample(ranked, ref, 5, np.random.default_rng(0))
 
 
+@pytest.mark.parametrize("indices", [CAPACITY, -1, [0, CAPACITY], np.array([0.0, 1.0])])
+def test_item_access_rejects_indices_outside_the_capacity(indices):
+    ranked, _ = build(CAPACITY, 0.5, [0, 1, 2, 3], [3.0, 1.0, 2.0, 0.5])
+    with pytest.raises(IndexError):
+        ranked[indices]
+
+
 def test_sample_on_empty_structure_rejected():
     ranked = RankedPriorities(4, 0.5)
     assert len(ranked) == 0

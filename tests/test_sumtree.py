@@ -453,6 +453,14 @@ def test_rejected_update_leaves_tree_unchanged(indices, priorities, error):
     assert_tree_consistent(tree, leaves)
 
 
+@pytest.mark.parametrize("indices", [6, -1, [0, 6], [[1, 2], [3, 8]], np.array([0.0, 1.0])])
+def test_item_access_rejects_indices_outside_the_capacity(indices):
+    # capacity 6 pads the heap to 8 leaves: 6 and 7 exist in the array but are no slots
+    tree = filled_tree(np.array([3.0, 0.0, 1.0, 2.0, 0.0, 4.0]))
+    with pytest.raises(IndexError):
+        tree[indices]
+
+
 @pytest.mark.parametrize("value", [-1.0, -1e-300, np.nan, "past_total"])
 def test_find_rejects_values_outside_zero_to_total(value):
     tree = filled_tree(np.array([1.0, 2.0, 3.0]))
