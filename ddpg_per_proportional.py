@@ -465,9 +465,8 @@ if __name__ == "__main__":
                 target_q = batch.rewards + args.gamma * (1.0 - batch.terminations) * next_q
             q = qf(batch.observations, batch.actions)
             td_error = target_q - q
-            # PER-BEGIN: weight each squared TD error; its size becomes the transition's new priority
+            # PER-BEGIN: weight each squared TD error by its transition's importance-sampling weight
             qf_loss = (weights * td_error.pow(2)).mean()
-            rb.update_priorities(indices, td_error.detach())  # delta before the gradient step
             # PER-END
             qf_optimizer.zero_grad()
             qf_loss.backward()
@@ -485,8 +484,11 @@ if __name__ == "__main__":
                 "actor_loss": actor_loss.detach(),
                 "q_value": q.detach(),
             }
-            # PER-BEGIN: the weights of the latest batch, averaged when the episode is logged
-            last["mean_weight"] = weights
+            # PER-BEGIN: |TD error| from before the gradient steps becomes the new priority
+            # Here, not between the critic's forward and backward passes: numpy work there evicts
+            # torch's code from the caches and slowed each step by about 0.1 ms (README, Speed).
+            rb.update_priorities(indices, td_error.detach())
+            last["mean_weight"] = weights  # the latest batch's, averaged when an episode is logged
             # PER-END
 
         if (global_step + 1) % args.eval_every == 0:

@@ -8,8 +8,11 @@ run as machine code. A tree walk is a chain of dependent scalar steps; numpy can
 across the batch, one call per tree level, and a numpy call costs about a microsecond however small
 its array. The numpy-only version of this module took 51 us per sample-and-update step of SumTree
 at N = 1e4, B = 32; the compiled loops take about 6 us (benchmarks/bench_sumtree.py). The methods
-validate their input in Python and pass contiguous int64 / float64 arrays on, so each loop is
-compiled once, on first use (about 10 s for all of them), and cached in __pycache__.
+pass contiguous int64 / float64 arrays on, so each loop is compiled once, on first use (about 10 s
+for all of them), and cached in __pycache__. An update checks its values inside its compiled loop,
+before it changes anything, and Python raises for what the check found. Inside the training loop
+each call into numpy, numba or torch costs several microseconds, because the network update evicts
+the caches in between; so an update is one compiled call, not a check and then a change.
 
 SumTree (proportional PER)
     A complete binary tree stored in one array. The leaves hold the priorities, every parent holds
@@ -40,7 +43,9 @@ RankedPriorities (rank-based PER)
     log grows past `rebuild_every` entries, it is merged into a new snapshot in O(N).
     Cost per step (sample B, then update B): O(B log N + L) for a log of L <= rebuild_every
     entries, plus the O(N) rebuild every ~rebuild_every / B steps; the ranks are exact at every
-    call, whenever the rebuilds come. Memory: 25 bytes per slot. Measured here
+    call, whenever the rebuilds come. The log and the stale positions are changed in place, in
+    arrays with room for about rebuild_every entries, so that an update returns no new arrays.
+    Memory: 25 bytes per slot, plus those three small arrays. Measured here
     (benchmarks/bench_sumtree.py), a step of sample and update takes about 26 us at N = 1e4,
     B = 32 and 450 us at N = 1e6, B = 256, against 6 us and 56 us for SumTree. At 1e6 most of it
     is cache misses: binary searches in an 8 MB snapshot and an 8 MB table of cumulative weights.
