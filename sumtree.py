@@ -46,7 +46,7 @@ RankedPriorities (rank-based PER)
     call, whenever the rebuilds come. The log and the stale positions are changed in place, in
     arrays with room for about rebuild_every entries, so that an update returns no new arrays.
     Memory: 25 bytes per slot, plus those three small arrays. Measured here
-    (benchmarks/bench_sumtree.py), a step of sample and update takes about 26 us at N = 1e4,
+    (benchmarks/bench_sumtree.py), a step of sample and update takes about 23 us at N = 1e4,
     B = 32 and 450 us at N = 1e6, B = 256, against 6 us and 56 us for SumTree. At 1e6 most of it
     is cache misses: binary searches in an 8 MB snapshot and an 8 MB table of cumulative weights.
 
