@@ -376,12 +376,8 @@ def _sample_ranked(
 ):
     """Stratified over the rank distribution of count entries: (indices, probabilities) of the
     draws. The log and stale positions are log[:n_log], log_pos[:n_log] and stale[:n_stale]."""
-    cumulative, stale, log, log_pos = (
-        cumulative[:count],
-        stale[:n_stale],
-        log[:n_log],
-        log_pos[:n_log],
-    )
+    cumulative, stale = cumulative[:count], stale[:n_stale]
+    log, log_pos = log[:n_log], log_pos[:n_log]
     total = cumulative[-1]
     # cumulative[r] sums the weights of positions 0..r, so position r covers
     # [cumulative[r - 1], cumulative[r]): side="right" finds it. A value rounded up to the total
