@@ -34,9 +34,9 @@ import csv
 import dataclasses
 import json
 import os
-import random
 import sys
 import time
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -78,7 +78,7 @@ class Args:
     capture_video: bool = arg(False, "record the first episode of every evaluation")
     save_model: bool = arg(False, "save the actor and critic to model.pt at the end")
     cuda: bool = arg(False, "train on the GPU if one is available")
-    torch_deterministic: bool = arg(True, "ask torch for deterministic algorithms")
+    torch_deterministic: bool = arg(True, "torch.use_deterministic_algorithms: same seed, same run")
     threads: int = arg(1, "torch CPU threads (see the README's speed section)")
     runs_dir: str = arg("runs", "folder that receives the run folder")
     # PER-BEGIN: the prioritization hyperparameters (paper, Algorithm 1)
@@ -126,6 +126,11 @@ def parse_args(argv=None) -> Args:
         # PER-BEGIN: the ranges of the prioritization hyperparameters
         (0 <= args.alpha < float("inf"), "--alpha must be >= 0"),
         (0 <= args.beta0 <= 1, "--beta0 must lie in [0, 1]"),
+        (  # the weight of the last rank, buffer_size^-alpha, must stay a normal float64
+            args.buffer_size >= 1
+            and args.alpha * np.log(args.buffer_size) <= -np.log(np.finfo(np.float64).tiny),
+            "--alpha is too large for --buffer-size: rank^-alpha underflows float64",
+        ),
         # PER-END
     ]
     for ok, message in checks:
@@ -252,9 +257,14 @@ class ReplayBuffer:
         self.terminations = np.zeros(buffer_size, dtype=np.float32)
         self.pos, self.full = 0, False
         self.rng = np.random.default_rng(seed)
+        # Replay diagnostics: when each slot was written, how often its transition was replayed,
+        # and the replay counts of the transitions already overwritten ({replays: transitions}).
+        self.stored_at = np.zeros(buffer_size, dtype=np.int64)
+        self.replays = np.zeros(buffer_size, dtype=np.int64)
+        self.evicted, self.n_added = Counter(), 0
         # PER-BEGIN: priorities, kept sorted; new transitions get the largest priority seen so far
         self.priorities = RankedPriorities(buffer_size, alpha)
-        self.max_priority = 1.0  # Algorithm 1 starts from D_1 = 1
+        self.max_priority = 1.0  # an |TD error|; 1 at first, as Schaul et al.'s p_1 = 1
         # PER-END
 
     def __len__(self):
@@ -266,6 +276,10 @@ class ReplayBuffer:
         self.rewards[self.pos] = reward
         self.next_observations[self.pos] = next_obs
         self.terminations[self.pos] = terminated
+        if self.full:  # the oldest transition leaves: keep how often it was replayed
+            self.evicted[int(self.replays[self.pos])] += 1
+        self.replays[self.pos], self.stored_at[self.pos] = 0, self.n_added
+        self.n_added += 1
         # PER-BEGIN: a new transition ranks first, so it is replayed soon and gets a real priority
         self.priorities.update(self.pos, self.max_priority)
         # PER-END
@@ -287,12 +301,18 @@ class ReplayBuffer:
         self.priorities.update(indices, priorities)
         self.max_priority = max(self.max_priority, *priorities.tolist())
 
-    def probabilities(self):
-        """The probability with which one draw of sample picks each stored transition."""
-        return self.priorities.probabilities()[: len(self)]
-
     # PER-END
+    def ages(self, indices):
+        """How many transitions were stored after each of these: its age in environment steps."""
+        return self.n_added - 1 - self.stored_at[indices]
+
+    def replay_counts(self):
+        """{k: how many transitions were replayed exactly k times}, the overwritten ones too."""
+        counts = self.evicted + Counter(self.replays[: len(self)].tolist())
+        return dict(sorted(counts.items()))
+
     def _batch(self, indices):
+        np.add.at(self.replays, indices, 1)  # not replays[indices] += 1: that counts repeats once
         arrays = (
             self.observations,
             self.actions,
@@ -343,13 +363,11 @@ if __name__ == "__main__":
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(dataclasses.asdict(args), f, indent=2)
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)
     torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.use_deterministic_algorithms(args.torch_deterministic)
     torch.set_num_threads(args.threads)
-    # Adam's second moments of tiny gradients underflow into denormal floats, which CPUs handle
-    # many times slower; flushing them to zero loses nothing here (README, Speed: 29% faster).
+    # Denormal floats (tiny Adam moments) are slow on CPUs; flush them to zero (README, Speed).
+    # This sets the CPU's flush-to-zero mode for the whole process: numpy, numba and MuJoCo too.
     torch.set_flush_denormal(True)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
@@ -365,24 +383,25 @@ if __name__ == "__main__":
     actor_params = list(actor.parameters())
     online_params = actor_params + list(qf.parameters())
     target_params = list(actor_target.parameters()) + list(qf_target.parameters())
-    # fused: one kernel per parameter for the whole Adam update, not a dozen (see README, speed).
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.actor_lr, fused=True)
     # d/dtheta of critic_l2 * sum(theta^2) is 2 critic_l2 theta: exactly Adam's weight_decay term.
     qf_optimizer = torch.optim.Adam(
         qf.parameters(), lr=args.critic_lr, weight_decay=2 * args.critic_l2, fused=True
     )
+    # Independent streams for the replay sampler and the exploration noise, both from --seed.
+    replay_seed, noise_seed = np.random.SeedSequence(args.seed).spawn(2)
     # PER-BEGIN: the buffer takes the prioritization hyperparameters
     rb = ReplayBuffer(
-        args.buffer_size, obs_dim, action_dim, device, seed=args.seed, alpha=args.alpha
+        args.buffer_size, obs_dim, action_dim, device, seed=replay_seed, alpha=args.alpha
     )
     # PER-END
-    noise = OUNoise(action_dim, args.ou_theta, args.ou_sigma, np.random.default_rng(args.seed))
+    noise = OUNoise(action_dim, args.ou_theta, args.ou_sigma, np.random.default_rng(noise_seed))
     noise_scale = (action_high - action_low) / 2
 
     progress_fields = ["global_step", "episodic_return", "episodic_length", "sps"]
-    progress_fields += ["qf_loss", "actor_loss", "q_value"]
-    # PER-BEGIN: log the importance-sampling exponent and the mean weight beside the shared keys
-    progress_fields += ["beta", "mean_weight"]
+    progress_fields += ["qf_loss", "actor_loss", "q_value", "replay_age", "replay_abs_td"]
+    # PER-BEGIN: log beta, the importance weights and the largest priority beside the shared keys
+    progress_fields += ["beta", "mean_weight", "ess", "max_priority"]
     # PER-END
     progress = CsvLog(os.path.join(run_dir, "progress.csv"), progress_fields)
     eval_fields = [
@@ -408,7 +427,8 @@ if __name__ == "__main__":
 
     obs, _ = env.reset()
     noise.reset()
-    episode_return, episode_length, last = 0.0, 0, {}
+    episode_return, episode_length = 0.0, 0
+    updates = defaultdict(list)  # what each update of this episode logs; a row holds the means
     start_time = time.time()
     bar = tqdm(range(args.total_timesteps), unit="step", mininterval=1.0, dynamic_ncols=True)
     for global_step in bar:
@@ -423,30 +443,12 @@ if __name__ == "__main__":
         episode_return += float(reward)
         episode_length += 1
 
-        if terminated or truncated:
-            sps = (global_step + 1) / (time.time() - start_time)
-            row = {"global_step": global_step + 1, "episodic_return": episode_return}
-            row |= {"episodic_length": episode_length, "sps": round(sps, 1)}
-            # float() of a tensor waits for it: once per episode, never once per step.
-            row |= {key: float(value.mean()) for key, value in last.items()}
-            # PER-BEGIN: the importance-sampling exponent at the end of the episode
-            row["beta"] = beta
-            # PER-END
-            progress.write(row)
-            bar.set_postfix(sps=int(sps), episodic_return=f"{episode_return:.1f}", refresh=False)
-
         # Store `terminated`, not `truncated`: a time limit is no property of the state, so the
         # target still bootstraps from next_obs, the true final observation of the episode.
         rb.add(obs, action, reward, next_obs, terminated)
-        if terminated or truncated:
-            obs, _ = env.reset()  # the reset observation starts a new transition, never ends one
-            noise.reset()
-            episode_return, episode_length = 0.0, 0
-        else:
-            obs = next_obs
 
         if global_step + 1 >= args.learning_starts:  # global_step + 1 transitions stored so far
-            # PER-BEGIN: a prioritized batch comes with its importance-sampling weights and slots
+            # PER-BEGIN: a prioritized batch comes with its importance-sampling weights
             batch, weights, indices = rb.sample(args.batch_size, beta)
             # PER-END
             with torch.no_grad():
@@ -467,24 +469,47 @@ if __name__ == "__main__":
             actor_optimizer.step()
 
             with torch.no_grad():  # soft target updates: target += tau * (online - target)
-                torch._foreach_lerp_(target_params, online_params, args.tau)  # one call for all
-            last = {
-                "qf_loss": qf_loss.detach(),
-                "actor_loss": actor_loss.detach(),
-                "q_value": q.detach(),
-            }
+                # One call for all tensors; torch's API for it is private (README, Speed).
+                torch._foreach_lerp_(target_params, online_params, args.tau)
+            updates["qf_loss"].append(qf_loss.detach())
+            updates["actor_loss"].append(actor_loss.detach())
+            updates["q_value"].append(q.detach())
+            updates["replay_age"].append(torch.from_numpy(rb.ages(indices)))
+            updates["replay_abs_td"].append(td_error.detach().abs())
             # PER-BEGIN: |TD error| from before the gradient steps becomes the new priority
-            # Here, not between the critic's forward and backward passes: numpy work there evicts
-            # torch's code from the caches and slowed each step by about 0.1 ms (README, Speed).
             rb.update_priorities(indices, td_error.detach())
-            last["mean_weight"] = weights  # the latest batch's, averaged when an episode is logged
+            updates["mean_weight"].append(weights)
             # PER-END
+
+        if terminated or truncated:
+            sps = (global_step + 1) / (time.time() - start_time)
+            row = {"global_step": global_step + 1, "episodic_return": episode_return}
+            row |= {"episodic_length": episode_length, "sps": round(sps, 1)}
+            # Means over the episode's updates. float() waits for a tensor: once per episode.
+            row |= {key: float(torch.stack(v).double().mean()) for key, v in updates.items()}
+            # PER-BEGIN: beta, the running max priority, the effective sample size of the weights
+            row |= {"beta": beta, "max_priority": rb.max_priority}
+            if updates:  # (sum w)^2 / sum w^2 of each batch: B for equal weights, 1 at worst
+                w = torch.stack(updates["mean_weight"])  # one row per update
+                row["ess"] = float((w.sum(1).pow(2) / w.pow(2).sum(1)).mean())
+            # PER-END
+            progress.write(row)
+            bar.set_postfix(sps=int(sps), episodic_return=f"{episode_return:.1f}", refresh=False)
+            updates.clear()
+            obs, _ = env.reset()  # the reset observation starts a new transition, never ends one
+            noise.reset()
+            episode_return, episode_length = 0.0, 0
+        else:
+            obs = next_obs
 
         if (global_step + 1) % args.eval_every == 0:
             log_evaluation(global_step + 1)
 
     if args.total_timesteps % args.eval_every:
         log_evaluation(args.total_timesteps)
+    counts = CsvLog(os.path.join(run_dir, "replay_counts.csv"), ["replays", "transitions"])
+    for replays, transitions in rb.replay_counts().items():
+        counts.write({"replays": replays, "transitions": transitions})
     if args.save_model:
         torch.save(
             {"actor": actor.state_dict(), "qf": qf.state_dict()}, os.path.join(run_dir, "model.pt")

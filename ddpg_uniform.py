@@ -28,9 +28,9 @@ import csv
 import dataclasses
 import json
 import os
-import random
 import sys
 import time
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -67,7 +67,7 @@ class Args:
     capture_video: bool = arg(False, "record the first episode of every evaluation")
     save_model: bool = arg(False, "save the actor and critic to model.pt at the end")
     cuda: bool = arg(False, "train on the GPU if one is available")
-    torch_deterministic: bool = arg(True, "ask torch for deterministic algorithms")
+    torch_deterministic: bool = arg(True, "torch.use_deterministic_algorithms: same seed, same run")
     threads: int = arg(1, "torch CPU threads (see the README's speed section)")
     runs_dir: str = arg("runs", "folder that receives the run folder")
 
@@ -231,6 +231,11 @@ class ReplayBuffer:
         self.terminations = np.zeros(buffer_size, dtype=np.float32)
         self.pos, self.full = 0, False
         self.rng = np.random.default_rng(seed)
+        # Replay diagnostics: when each slot was written, how often its transition was replayed,
+        # and the replay counts of the transitions already overwritten ({replays: transitions}).
+        self.stored_at = np.zeros(buffer_size, dtype=np.int64)
+        self.replays = np.zeros(buffer_size, dtype=np.int64)
+        self.evicted, self.n_added = Counter(), 0
 
     def __len__(self):
         return self.buffer_size if self.full else self.pos
@@ -241,14 +246,29 @@ class ReplayBuffer:
         self.rewards[self.pos] = reward
         self.next_observations[self.pos] = next_obs
         self.terminations[self.pos] = terminated
+        if self.full:  # the oldest transition leaves: keep how often it was replayed
+            self.evicted[int(self.replays[self.pos])] += 1
+        self.replays[self.pos], self.stored_at[self.pos] = 0, self.n_added
+        self.n_added += 1
         self.pos = (self.pos + 1) % self.buffer_size
         self.full = self.full or self.pos == 0
 
     def sample(self, batch_size):
-        """Uniformly, with replacement."""
-        return self._batch(self.rng.integers(0, len(self), size=batch_size))
+        """Uniformly, with replacement: the batch and the slots it came from."""
+        indices = self.rng.integers(0, len(self), size=batch_size)
+        return self._batch(indices), indices
+
+    def ages(self, indices):
+        """How many transitions were stored after each of these: its age in environment steps."""
+        return self.n_added - 1 - self.stored_at[indices]
+
+    def replay_counts(self):
+        """{k: how many transitions were replayed exactly k times}, the overwritten ones too."""
+        counts = self.evicted + Counter(self.replays[: len(self)].tolist())
+        return dict(sorted(counts.items()))
 
     def _batch(self, indices):
+        np.add.at(self.replays, indices, 1)  # not replays[indices] += 1: that counts repeats once
         arrays = (
             self.observations,
             self.actions,
@@ -299,13 +319,11 @@ if __name__ == "__main__":
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(dataclasses.asdict(args), f, indent=2)
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)
     torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
+    torch.use_deterministic_algorithms(args.torch_deterministic)
     torch.set_num_threads(args.threads)
-    # Adam's second moments of tiny gradients underflow into denormal floats, which CPUs handle
-    # many times slower; flushing them to zero loses nothing here (README, Speed: 29% faster).
+    # Denormal floats (tiny Adam moments) are slow on CPUs; flush them to zero (README, Speed).
+    # This sets the CPU's flush-to-zero mode for the whole process: numpy, numba and MuJoCo too.
     torch.set_flush_denormal(True)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
@@ -321,18 +339,19 @@ if __name__ == "__main__":
     actor_params = list(actor.parameters())
     online_params = actor_params + list(qf.parameters())
     target_params = list(actor_target.parameters()) + list(qf_target.parameters())
-    # fused: one kernel per parameter for the whole Adam update, not a dozen (see README, speed).
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.actor_lr, fused=True)
     # d/dtheta of critic_l2 * sum(theta^2) is 2 critic_l2 theta: exactly Adam's weight_decay term.
     qf_optimizer = torch.optim.Adam(
         qf.parameters(), lr=args.critic_lr, weight_decay=2 * args.critic_l2, fused=True
     )
-    rb = ReplayBuffer(args.buffer_size, obs_dim, action_dim, device, seed=args.seed)
-    noise = OUNoise(action_dim, args.ou_theta, args.ou_sigma, np.random.default_rng(args.seed))
+    # Independent streams for the replay sampler and the exploration noise, both from --seed.
+    replay_seed, noise_seed = np.random.SeedSequence(args.seed).spawn(2)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, action_dim, device, seed=replay_seed)
+    noise = OUNoise(action_dim, args.ou_theta, args.ou_sigma, np.random.default_rng(noise_seed))
     noise_scale = (action_high - action_low) / 2
 
     progress_fields = ["global_step", "episodic_return", "episodic_length", "sps"]
-    progress_fields += ["qf_loss", "actor_loss", "q_value"]
+    progress_fields += ["qf_loss", "actor_loss", "q_value", "replay_age", "replay_abs_td"]
     progress = CsvLog(os.path.join(run_dir, "progress.csv"), progress_fields)
     eval_fields = [
         "global_step",
@@ -357,7 +376,8 @@ if __name__ == "__main__":
 
     obs, _ = env.reset()
     noise.reset()
-    episode_return, episode_length, last = 0.0, 0, {}
+    episode_return, episode_length = 0.0, 0
+    updates = defaultdict(list)  # what each update of this episode logs; a row holds the means
     start_time = time.time()
     bar = tqdm(range(args.total_timesteps), unit="step", mininterval=1.0, dynamic_ncols=True)
     for global_step in bar:
@@ -369,27 +389,12 @@ if __name__ == "__main__":
         episode_return += float(reward)
         episode_length += 1
 
-        if terminated or truncated:
-            sps = (global_step + 1) / (time.time() - start_time)
-            row = {"global_step": global_step + 1, "episodic_return": episode_return}
-            row |= {"episodic_length": episode_length, "sps": round(sps, 1)}
-            # float() of a tensor waits for it: once per episode, never once per step.
-            row |= {key: float(value.mean()) for key, value in last.items()}
-            progress.write(row)
-            bar.set_postfix(sps=int(sps), episodic_return=f"{episode_return:.1f}", refresh=False)
-
         # Store `terminated`, not `truncated`: a time limit is no property of the state, so the
         # target still bootstraps from next_obs, the true final observation of the episode.
         rb.add(obs, action, reward, next_obs, terminated)
-        if terminated or truncated:
-            obs, _ = env.reset()  # the reset observation starts a new transition, never ends one
-            noise.reset()
-            episode_return, episode_length = 0.0, 0
-        else:
-            obs = next_obs
 
         if global_step + 1 >= args.learning_starts:  # global_step + 1 transitions stored so far
-            batch = rb.sample(args.batch_size)
+            batch, indices = rb.sample(args.batch_size)
             with torch.no_grad():
                 next_q = qf_target(batch.next_observations, actor_target(batch.next_observations))
                 target_q = batch.rewards + args.gamma * (1.0 - batch.terminations) * next_q
@@ -406,18 +411,37 @@ if __name__ == "__main__":
             actor_optimizer.step()
 
             with torch.no_grad():  # soft target updates: target += tau * (online - target)
-                torch._foreach_lerp_(target_params, online_params, args.tau)  # one call for all
-            last = {
-                "qf_loss": qf_loss.detach(),
-                "actor_loss": actor_loss.detach(),
-                "q_value": q.detach(),
-            }
+                # One call for all tensors; torch's API for it is private (README, Speed).
+                torch._foreach_lerp_(target_params, online_params, args.tau)
+            updates["qf_loss"].append(qf_loss.detach())
+            updates["actor_loss"].append(actor_loss.detach())
+            updates["q_value"].append(q.detach())
+            updates["replay_age"].append(torch.from_numpy(rb.ages(indices)))
+            updates["replay_abs_td"].append(td_error.detach().abs())
+
+        if terminated or truncated:
+            sps = (global_step + 1) / (time.time() - start_time)
+            row = {"global_step": global_step + 1, "episodic_return": episode_return}
+            row |= {"episodic_length": episode_length, "sps": round(sps, 1)}
+            # Means over the episode's updates. float() waits for a tensor: once per episode.
+            row |= {key: float(torch.stack(v).double().mean()) for key, v in updates.items()}
+            progress.write(row)
+            bar.set_postfix(sps=int(sps), episodic_return=f"{episode_return:.1f}", refresh=False)
+            updates.clear()
+            obs, _ = env.reset()  # the reset observation starts a new transition, never ends one
+            noise.reset()
+            episode_return, episode_length = 0.0, 0
+        else:
+            obs = next_obs
 
         if (global_step + 1) % args.eval_every == 0:
             log_evaluation(global_step + 1)
 
     if args.total_timesteps % args.eval_every:
         log_evaluation(args.total_timesteps)
+    counts = CsvLog(os.path.join(run_dir, "replay_counts.csv"), ["replays", "transitions"])
+    for replays, transitions in rb.replay_counts().items():
+        counts.write({"replays": replays, "transitions": transitions})
     if args.save_model:
         torch.save(
             {"actor": actor.state_dict(), "qf": qf.state_dict()}, os.path.join(run_dir, "model.pt")

@@ -1,7 +1,7 @@
 """Tests of the three scripts' ReplayBuffer classes against the documented interface.
 
-uniform:      sample(B) -> batch
-PER variants: sample(B, beta) -> (batch, weights, indices), update_priorities, probabilities
+uniform:      sample(B) -> (batch, indices)
+PER variants: sample(B, beta) -> (batch, weights, indices), update_priorities
 
 The PER tests compare the buffers with ``PriorityModel``, a direct transcription of
 the specification (priorities, running maximum, rank / proportional probabilities).
@@ -76,7 +76,8 @@ def decode(obs_row):
 def draw(rb, script, batch_size, beta=0.4):
     """One call of sample(); returns (batch, weights, indices), the last two None for uniform."""
     if script == UNIFORM:
-        return rb.sample(batch_size), None, None
+        batch, indices = rb.sample(batch_size)
+        return batch, None, indices
     batch, weights, indices = rb.sample(batch_size, beta)
     return batch, weights, indices
 
@@ -171,8 +172,16 @@ def update_both(rb, model, indices, td_errors, as_torch=False):
     model.update(indices, td_errors.astype(np.float32) if as_torch else td_errors)
 
 
+def buffer_probabilities(rb):
+    """The probability with which one draw of rb.sample picks each stored transition, read off
+    the buffer's priority structure."""
+    if hasattr(rb.priorities, "total"):  # proportional: a sum tree of p^alpha
+        return rb.priorities[np.arange(len(rb))] / rb.priorities.total
+    return rb.priorities.probabilities()[: len(rb)]  # rank-based: RankedPriorities
+
+
 def assert_probabilities(rb, model, rtol=1e-5):
-    p = np.asarray(rb.probabilities(), dtype=np.float64)
+    p = np.asarray(buffer_probabilities(rb), dtype=np.float64)
     expected = model.probabilities()
     assert p.shape == expected.shape == (len(rb),)
     assert np.isclose(p.sum(), 1.0, rtol=1e-9, atol=1e-9)
@@ -294,7 +303,7 @@ def test_uniform_buffer_samples_uniformly():
     fill(rb, capacity + 7)  # wrapped: all slots are candidates
     counts = np.zeros(capacity)
     for _ in range(n_batches):
-        batch = rb.sample(batch_size)
+        batch, indices = rb.sample(batch_size)
         for i in batch.observations.numpy()[:, 0]:
             counts[int(round(i)) % capacity] += 1
     assert chi_square_p(counts, np.full(capacity, 1 / capacity)) > P_THRESHOLD
@@ -303,7 +312,7 @@ def test_uniform_buffer_samples_uniformly():
 def test_uniform_buffer_samples_only_the_filled_part():
     rb = make_buffer(UNIFORM, 100, seed=1)
     fill(rb, 3)
-    ids = np.concatenate([rb.sample(32).observations.numpy()[:, 0] for _ in range(20)])
+    ids = np.concatenate([rb.sample(32)[0].observations.numpy()[:, 0] for _ in range(20)])
     assert set(np.round(ids).astype(int)) == {0, 1, 2}
 
 
@@ -342,7 +351,7 @@ def test_proportional_eps_is_added_to_abs_td():
     td = np.array([0.0, -0.0, 1.0, -1.0, 2.0, 0.5, -0.5, 3.0, 0.0, 4.0])
     update_both(rb, model, np.arange(10), td)
     assert_probabilities(rb, model)
-    p = rb.probabilities()
+    p = buffer_probabilities(rb)
     # zero-error transitions stay sampleable, with probability eps^alpha / sum
     assert p[0] > 0 and np.isclose(p[0] / p[2], (eps / (1 + eps)) ** 0.8)
 
@@ -356,7 +365,7 @@ def test_new_transitions_enter_at_the_running_max_priority(per_script):
     rb.add(*transition(n))
     model.add()
     assert_probabilities(rb, model)
-    p = rb.probabilities()
+    p = buffer_probabilities(rb)
     # the newest ties with slot 0 (|td| = 5) and beats everything else
     assert np.all(p[n] > p[1:n])
     # lower the transition that set the maximum: the running max must not follow it
@@ -364,7 +373,7 @@ def test_new_transitions_enter_at_the_running_max_priority(per_script):
     rb.add(*transition(n + 1))
     model.add()
     assert_probabilities(rb, model)
-    p = rb.probabilities()
+    p = buffer_probabilities(rb)
     assert np.all(p[n + 1] > p[:n])  # still at priority 5, above every lowered transition
     assert {n, n + 1} == set(np.argsort(p)[-2:])  # the two newest are the two most probable
 
@@ -381,7 +390,7 @@ def test_overwritten_slot_gets_the_max_priority_again(per_script):
     assert len(rb) == capacity and rb.pos == 1
     assert_rows_equal(stored_row(rb, 0), transition_row(capacity), "overwritten slot")
     assert_probabilities(rb, model)
-    p = rb.probabilities()
+    p = buffer_probabilities(rb)
     assert p[0] == p.max() and p[0] > p[1]
 
 
@@ -389,7 +398,7 @@ def test_alpha_zero_gives_uniform_probabilities_and_unit_weights(per_script):
     n = 13
     rb, model = make_per(per_script, 20, n, alpha=0.0)
     update_both(rb, model, np.arange(n), np.random.default_rng(0).normal(size=n))
-    np.testing.assert_allclose(rb.probabilities(), np.full(n, 1 / n), rtol=1e-12)
+    np.testing.assert_allclose(buffer_probabilities(rb), np.full(n, 1 / n), rtol=1e-12)
     for beta in (0.4, 1.0):
         _, weights, _ = rb.sample(8, beta)
         assert torch.all(weights == 1.0)
@@ -400,7 +409,7 @@ def test_importance_weights_follow_the_formula(per_script, beta):
     capacity, n = 64, 30  # partly filled (N cancels in the normalised weights, so it is untestable)
     rb, model = make_per(per_script, capacity, n, alpha=0.9, seed=2)
     update_both(rb, model, np.arange(n), np.random.default_rng(4).exponential(1.0, size=n))
-    probs = np.asarray(rb.probabilities(), dtype=np.float64)
+    probs = np.asarray(buffer_probabilities(rb), dtype=np.float64)
     for _ in range(10):
         _, weights, indices = rb.sample(16, beta)
         raw = (len(rb) * probs[indices]) ** (-beta)
@@ -483,6 +492,6 @@ def test_same_seed_same_indices(per_script):
 
 def test_probabilities_cover_only_stored_transitions(per_script):
     rb, _ = make_per(per_script, 100, 7)
-    p = rb.probabilities()
+    p = buffer_probabilities(rb)
     assert len(p) == len(rb) == 7
     assert math.isclose(float(np.sum(p)), 1.0, rel_tol=1e-9)

@@ -77,8 +77,11 @@ PROGRESS_COLUMNS = {
     "sps",
     "qf_loss",
     "actor_loss",
+    "q_value",
+    "replay_age",
+    "replay_abs_td",
 }
-PER_PROGRESS_COLUMNS = {"beta", "mean_weight"}
+PER_PROGRESS_COLUMNS = {"beta", "mean_weight", "ess", "max_priority"}
 EVAL_COLUMNS = {"global_step", "eval_return_mean", "eval_return_std"}
 
 # Pendulum-v1: cost per step = th^2 + 0.1*thdot^2 + 0.001*u^2, |th| <= pi, |thdot| <= 8, |u| <= 2
@@ -310,10 +313,12 @@ def help_chunk(help_text, flag):
 
 @pytest.fixture(scope="module")
 def import_results(tmp_path_factory):
+    # Folders are made here, before the threads start: tmp_path_factory is not thread-safe.
+    folders = {s: tmp_path_factory.mktemp(f"import-{s}") for s in SCRIPTS}
+
     def job(script):
-        cwd = tmp_path_factory.mktemp(f"import-{script}")
         code = f"import sys; sys.path.insert(0, {str(REPO)!r}); import {script}"
-        return cwd, run_python(code, cwd)
+        return folders[script], run_python(code, folders[script])
 
     return run_all({s: (lambda s=s: job(s)) for s in SCRIPTS})
 
@@ -535,8 +540,11 @@ E2E_KEYS = [(s, env) for s in SCRIPTS for env in ("pendulum", "inverted")]
 
 @pytest.fixture(scope="module")
 def e2e_results(tmp_path_factory):
+    # Folders are made here, before the threads start: tmp_path_factory is not thread-safe.
+    folders = {key: tmp_path_factory.mktemp("e2e-{}-{}-{}".format(*key)) for key in E2E_RUNS}
+
     def job(script, env_key, repeat):
-        cwd = tmp_path_factory.mktemp(f"e2e-{script}-{env_key}-{repeat}")
+        cwd = folders[(script, env_key, repeat)]
         return run_script(script, e2e_args(script, env_key), cwd, timeout=400)
 
     return run_all({key: (lambda key=key: job(*key)) for key in E2E_RUNS})

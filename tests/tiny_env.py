@@ -4,8 +4,9 @@ Importing this module registers ``TinyChain-v0`` with gymnasium.
 
 * Observation: ``[episode, t]`` (float32), where ``episode`` counts resets of this
   env instance (the first episode is 0) and ``t`` is the step within the episode.
-* Action: Box of shape (1,) in [-1, 1].
-* Reward: ``t_after_step + REWARD_ACTION_SCALE * clip(action, -1, 1)``, so a stored
+* Action: Box of shape (1,) in [-1, 1]; ``SKEWED_ENV_ID`` has the asymmetric bounds
+  ``SKEWED_BOUNDS``, to tell a scaling by the half range from one by the bounds.
+* Reward: ``t_after_step + REWARD_ACTION_SCALE * clip(action, low, high)``, so a stored
   reward can be checked against the stored next observation and action.
 * Even-numbered episodes *terminate* (terminated=True) when t reaches
   ``TERMINATE_AT``; odd-numbered episodes never terminate and are *truncated* by
@@ -16,6 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 ENV_ID = "TinyChain-v0"
+SKEWED_ENV_ID = "TinyChainSkewed-v0"
+SKEWED_BOUNDS = (-0.5, 2.0)
 TERMINATE_AT = 3
 MAX_EPISODE_STEPS = 5
 REWARD_ACTION_SCALE = 0.5
@@ -33,9 +36,10 @@ def episode_end_t(episode: int) -> int:
 class TinyChainEnv(gym.Env):
     metadata = {"render_modes": []}
 
-    def __init__(self, render_mode=None):
+    def __init__(self, render_mode=None, low=-1.0, high=1.0):
         self.observation_space = gym.spaces.Box(0.0, 1e6, shape=(2,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(low, high, shape=(1,), dtype=np.float32)
+        self.low, self.high = low, high
         self.render_mode = render_mode
         self.episode = -1
         self.t = 0
@@ -50,7 +54,7 @@ class TinyChainEnv(gym.Env):
         return self._obs(), {}
 
     def step(self, action):
-        a = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
+        a = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], self.low, self.high))
         self.t += 1
         reward = float(self.t) + REWARD_ACTION_SCALE * a
         terminated = episode_terminates(self.episode) and self.t == TERMINATE_AT
@@ -59,3 +63,11 @@ class TinyChainEnv(gym.Env):
 
 if ENV_ID not in gym.registry:
     gym.register(id=ENV_ID, entry_point=TinyChainEnv, max_episode_steps=MAX_EPISODE_STEPS)
+if SKEWED_ENV_ID not in gym.registry:
+    low, high = SKEWED_BOUNDS
+    gym.register(
+        id=SKEWED_ENV_ID,
+        entry_point=TinyChainEnv,
+        max_episode_steps=MAX_EPISODE_STEPS,
+        kwargs={"low": low, "high": high},
+    )
