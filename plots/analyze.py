@@ -1,0 +1,361 @@
+"""Every figure and number of the comparison of the three scripts, from their run folders.
+
+    python plots/analyze.py sweep/runs --out plots/
+
+Writes into --out:
+
+- results.md: per task and variant, each with a 95% confidence interval, the final return, the
+  area under the evaluation curve, the stability, the steps and episodes needed to reach the
+  task's threshold (THRESHOLDS), the probability that each PER variant beats uniform, and what
+  each variant replayed (the replay diagnostics of progress.csv);
+- learning_curves.png: evaluation return against environment steps and against training
+  episodes, one column per task (figures.py);
+- replay_diagnostics.png: for one task (--diagnostics-env), replayed age, replayed |TD error|,
+  effective sample size over training and the replay-count histograms (figures.py).
+
+Which runs are pooled and which are refused is decided in run_folders.py, the estimators (IQM,
+stratified bootstrap, probability of improvement) are in estimators.py, and plots/README.md says
+what each number means. Bad input prints one line on stderr and exits with code 2.
+"""
+
+import argparse
+import os
+import shlex
+import sys
+
+import numpy as np
+
+import figures
+from estimators import average_probability_of_improvement, pooled_iqm, stratified_bootstrap_ci
+from run_folders import episodes_finished, find_run_dirs, pool_runs
+
+VARIANTS = {
+    "ddpg_uniform": "uniform",
+    "ddpg_per_proportional": "PER, proportional",
+    "ddpg_per_rank": "PER, rank-based",
+}
+BASELINE = "ddpg_uniform"
+
+# The return a run must first reach, per task, for "steps / episodes to threshold", and why.
+THRESHOLDS = {
+    "InvertedPendulum-v5": (
+        900,
+        "90% of the maximum, 1000: the pole stays up in (nearly) every evaluation episode",
+    ),
+    "InvertedDoublePendulum-v5": (
+        9000,
+        "96% of the maximum, about 9360: balanced for the whole episode (as in the learning check)",
+    ),
+    "Hopper-v5": (
+        2000,
+        "the paper's average for PER (Sec. 3.2); twice the ~1000 that standing still earns",
+    ),
+    "Walker2d-v5": (
+        1500,
+        "above the ~1000 that standing still earns (healthy reward 1 a step): it needs walking; "
+        "the paper's 800 for PER is reached by standing 800 steps",
+    ),
+    "HalfCheetah-v5": (
+        3000,
+        "a forward speed of about 3 a step over the 1000 steps (no healthy reward); about a third "
+        "of published DDPG returns at 1M steps (8577, 10374)",
+    ),
+}
+FINAL_EVALS = 3  # the final return is the mean of a run's last 3 evaluations
+# progress.csv columns summarised per run over the second half of training: (column, heading).
+DIAGNOSTICS = [
+    ("replay_age", "replayed age (steps)"),
+    ("replay_abs_td", "replayed \\|TD error\\|"),
+    ("ess", "ESS of the weights"),
+    ("mean_weight", "mean weight"),
+]
+
+
+def fail(message):
+    """Bad input: one line on stderr, exit code 2."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def in_order(pools):
+    """The pools with the tasks sorted and each task's variants in table order: uniform,
+    proportional, rank, then any other script by name."""
+    rank = {script: i for i, script in enumerate(VARIANTS)}
+    return {
+        env_id: dict(
+            sorted(pools[env_id].items(), key=lambda item: (rank.get(item[0], 9), item[0]))
+        )
+        for env_id in sorted(pools)
+    }
+
+
+def final_return(run):
+    """Mean return of the run's last FINAL_EVALS evaluations."""
+    return float(np.mean(run.evals["eval_return_mean"][-FINAL_EVALS:]))
+
+
+def area_under_curve(run):
+    """The area under the evaluation curve divided by its length: the mean evaluation return over
+    the run, each evaluation weighing the same (they are evenly spaced)."""
+    return float(np.mean(run.evals["eval_return_mean"]))
+
+
+def mean_drop(run):
+    """Stability: the mean, over the evaluations, of how far each lies below the best before it
+    (0 for a curve that never falls)."""
+    returns = run.evals["eval_return_mean"]
+    return float(np.mean(np.maximum.accumulate(returns) - returns))
+
+
+def first_reach(run, threshold):
+    """(steps, episodes, reached): when the evaluation return first reached `threshold`. A run
+    that never reaches it counts as its whole budget: total_timesteps and all its episodes."""
+    hits = np.flatnonzero(run.evals["eval_return_mean"] >= threshold)
+    if len(hits) == 0:
+        return float(run.config["total_timesteps"]), float(len(run.progress["global_step"])), False
+    step = run.evals["global_step"][hits[0]]
+    return float(step), float(episodes_finished(run, step)), True
+
+
+def second_half_mean(run, column):
+    """Mean of a progress.csv column over the episodes ending in the second half of training,
+    NaN where the run does not log it."""
+    if column not in run.progress:
+        return np.nan
+    values = run.progress[column]
+    keep = (run.progress["global_step"] > run.config["total_timesteps"] / 2) & np.isfinite(values)
+    return float(np.mean(values[keep])) if keep.any() else np.nan
+
+
+def run_record(run, threshold):
+    """Every per-run number of the tables."""
+    record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
+    if threshold is not None:
+        record["steps"], record["episodes"], record["reached"] = first_reach(run, threshold)
+    for column, _ in DIAGNOSTICS:
+        record[column] = second_half_mean(run, column)
+    return record
+
+
+def summarize(values, reps, seed):
+    """(IQM across seeds, CI low, CI high) of per-run values, or None when none is finite. The CI
+    is the 95% bootstrap over the seeds (one task: the only stratum)."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if len(values) == 0:
+        return None
+    return tuple(map(float, stratified_bootstrap_ci(pooled_iqm, [values], reps=reps, seed=seed)))
+
+
+def cell(summary, digits=0):
+    """'IQM [low, high]' with thousands separators, or 'n/a'."""
+    if summary is None:
+        return "n/a"
+    point, low, high = summary
+    return f"{point:,.{digits}f} [{low:,.{digits}f}, {high:,.{digits}f}]"
+
+
+def records_by_task(pools):
+    """{env_id: {script: [run_record per seed]}}."""
+    return {
+        env_id: {
+            script: [run_record(run, THRESHOLDS.get(env_id, (None,))[0]) for run in runs]
+            for script, runs in scripts.items()
+        }
+        for env_id, scripts in pools.items()
+    }
+
+
+def task_table(env_id, runs_by_script, records, reps, seed):
+    """The markdown table of one task: one row per variant."""
+    threshold = THRESHOLDS.get(env_id, (None,))[0]
+    budget = next(iter(runs_by_script.values()))[0].config["total_timesteps"]
+    heading = f"### {env_id}: {budget:,} steps, threshold "
+    heading += f"{threshold:,}" if threshold is not None else "none (task not in THRESHOLDS)"
+    columns = ["variant", "seeds", "final return", "AUC (mean eval return)", "drop below best"]
+    if threshold is not None:
+        columns += ["steps to threshold", "episodes to threshold", "reached"]
+    rule = "|---" + "|---:" * (len(columns) - 1) + "|"
+    lines = [heading, "", "| " + " | ".join(columns) + " |", rule]
+    for script in records:
+        rows = records[script]
+        cells = [VARIANTS.get(script, script), str(len(rows))]
+        for key in ["final", "auc", "drop"] + ["steps", "episodes"] * (threshold is not None):
+            cells.append(cell(summarize([r[key] for r in rows], reps, seed)))
+        if threshold is not None:
+            cells.append(f"{sum(r['reached'] for r in rows)}/{len(rows)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def improvement_cell(per_tasks, uniform_tasks, reps, seed):
+    """'P [low, high]': PER's probability of improvement over uniform, averaged over the given
+    tasks, with its 95% CI (seeds resampled per task and per variant independently)."""
+    point, low, high = stratified_bootstrap_ci(
+        average_probability_of_improvement, per_tasks, uniform_tasks, reps=reps, seed=seed
+    )
+    return f"{point:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def improvement_table(records, reps, seed):
+    """P(PER > uniform) per task and over all tasks, on the final return and on the AUC."""
+    lines = [
+        "| task | PER variant | P(PER > uniform), final return | P(PER > uniform), AUC |",
+        "|---|---|---:|---:|",
+    ]
+    for script in [s for s in VARIANTS if s != BASELINE]:
+        tasks = [t for t in sorted(records) if script in records[t] and BASELINE in records[t]]
+        for label, chosen in [(t, [t]) for t in tasks] + [("all tasks", tasks)] * (len(tasks) > 1):
+            cells = [label, VARIANTS[script]]
+            for key in ["final", "auc"]:
+                per = [np.array([r[key] for r in records[t][script]]) for t in chosen]
+                uniform = [np.array([r[key] for r in records[t][BASELINE]]) for t in chosen]
+                cells.append(improvement_cell(per, uniform, reps, seed))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) if len(lines) > 2 else "No task has both uniform and a PER variant."
+
+
+def diagnostics_table(records, reps, seed):
+    """What each variant replayed: the DIAGNOSTICS columns, second half of training."""
+    logged = [
+        (column, heading)
+        for column, heading in DIAGNOSTICS
+        if any(np.isfinite(r[column]) for s in records.values() for rs in s.values() for r in rs)
+    ]
+    if not logged:
+        return "No run logs the replay diagnostics (older runs, before issue 10): none to show."
+    lines = [
+        "| task | variant | " + " | ".join(h for _, h in logged) + " |",
+        "|---|---" + "|---:" * len(logged) + "|",
+    ]
+    for env_id in records:
+        for script in records[env_id]:
+            rows = records[env_id][script]
+            cells = [env_id, VARIANTS.get(script, script)]
+            for column, _ in logged:
+                summary = summarize([r[column] for r in rows], reps, seed)
+                cells.append(cell(summary, digits=0 if column == "replay_age" else 3))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def threshold_table():
+    """THRESHOLDS as markdown."""
+    lines = ["| task | threshold | why |", "|---|---:|---|"]
+    lines += [f"| {env} | {value:,} | {why} |" for env, (value, why) in THRESHOLDS.items()]
+    return "\n".join(lines)
+
+
+def runs_used(pools, refused):
+    """Which runs went into the numbers, and which were refused and why."""
+    lines = ["| task | variant | seeds | script_blob |", "|---|---|---|---|"]
+    for env_id in pools:
+        for script in pools[env_id]:
+            runs = pools[env_id][script]
+            seeds = ", ".join(str(r.seed) for r in runs)
+            blob = runs[0].blob[:12] if runs[0].blob else "none (no provenance)"
+            lines.append(f"| {env_id} | {VARIANTS.get(script, script)} | {seeds} | {blob} |")
+    if refused:
+        lines += ["", "Refused:", ""]
+        lines += [f"- `{os.path.basename(path)}`: {reason}" for path, reason in refused]
+    return "\n".join(lines)
+
+
+def results_markdown(pools, refused, command, reps, seed):
+    """The whole of results.md."""
+    records = records_by_task(pools)
+    tasks = [task_table(e, pools[e], records[e], reps, seed) for e in pools]
+    return "\n\n".join(
+        [
+            "# Results",
+            f"Made by `{command}`. Each cell: the interquartile mean (IQM) across seeds, then its "
+            f"95% stratified-bootstrap confidence interval ({reps} resamples of the seeds). Final "
+            f"return: mean of a run's last {FINAL_EVALS} evaluations. AUC: its mean evaluation "
+            "return over the run. Drop below best: the mean over its evaluations of how far each "
+            "lies below the best before it (lower is steadier). Steps and episodes to threshold: "
+            "the first evaluation at or above the task's threshold; a run that never gets there "
+            "counts as its whole budget (all its steps, all its episodes), so where not every run "
+            "reached it, the figure is a lower bound.",
+            *tasks,
+            "## Probability that PER beats uniform",
+            "P(X > Y): the chance that a run of the PER variant scores higher than a run of "
+            "uniform (Mann-Whitney U / (n m), ties count one half; 0.5 = no difference), with its "
+            "95% bootstrap CI (seeds resampled per variant and per task). 'all tasks' averages "
+            "the tasks, each counting the same.",
+            improvement_table(records, reps, seed),
+            "## What each variant replayed",
+            "Per run, the mean over the episodes of the second half of training of each episode's "
+            "mean over its updates; then IQM across seeds [95% CI]. Age: environment steps since "
+            "a replayed transition was stored. ESS: effective sample size (sum w)^2 / sum w^2 of "
+            "a batch's importance weights (the batch size when all weights are equal).",
+            diagnostics_table(records, reps, seed),
+            "## Thresholds",
+            threshold_table(),
+            "## Runs",
+            runs_used(pools, refused),
+        ]
+    )
+
+
+def parse_args(argv):
+    """The command line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
+    parser.add_argument("--out", default="plots", help="folder for results.md and the figures")
+    parser.add_argument(
+        "--diagnostics-env", help="task of replay_diagnostics.png (default: the first that logs it)"
+    )
+    parser.add_argument(
+        "--allow-no-provenance",
+        action="store_true",
+        help="use runs whose config.json has no provenance (runs older than the sweep runner)",
+    )
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    """Read, pool, and write the table and the figures."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    missing = [folder for folder in args.folders if not os.path.isdir(folder)]
+    if missing:
+        fail(f"no such folder: {missing[0]}")
+    if args.reps < 1:
+        fail(f"--reps must be at least 1, got {args.reps}")
+    if not find_run_dirs(args.folders):
+        fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
+    pools, refused = pool_runs(args.folders, args.allow_no_provenance)
+    pools = in_order(pools)
+    for path, reason in refused:
+        print(f"skip {path}: {reason}", file=sys.stderr)
+    if not pools:
+        fail(f"all {len(refused)} run folders were refused (reasons above)")
+    diagnostics_env = args.diagnostics_env or figures.first_with_diagnostics(pools)
+    if args.diagnostics_env and args.diagnostics_env not in pools:
+        fail(
+            f"--diagnostics-env {args.diagnostics_env}: no usable runs (tasks: {', '.join(pools)})"
+        )
+    os.makedirs(args.out, exist_ok=True)
+    command = shlex.join(["python", "plots/analyze.py", *argv])
+    results = os.path.join(args.out, "results.md")
+    with open(results, "w") as f:
+        f.write(results_markdown(pools, refused, command, args.reps, args.seed) + "\n")
+    print(f"wrote {results}")
+    thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}
+    curves = os.path.join(args.out, "learning_curves.png")
+    figures.learning_curves(pools, thresholds, VARIANTS, curves, args.reps, args.seed)
+    print(f"wrote {curves}")
+    if diagnostics_env is None:
+        print("no run logs the replay diagnostics: no replay_diagnostics.png", file=sys.stderr)
+        return
+    diagnostics = os.path.join(args.out, "replay_diagnostics.png")
+    figures.replay_diagnostics(
+        pools[diagnostics_env], diagnostics_env, VARIANTS, diagnostics, args.reps, args.seed
+    )
+    print(f"wrote {diagnostics}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,325 @@
+"""Tests of plots/: the estimators against hand computations and rliable's definitions, the
+pooling rules, the results table on synthetic run folders with known numbers, the command's bad
+input, and the teaching figure's formulas."""
+
+import csv
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.stats
+
+PLOTS = pathlib.Path(__file__).resolve().parent.parent / "plots"
+sys.path.insert(0, str(PLOTS))
+
+import analyze  # noqa: E402
+import per_sampling  # noqa: E402
+from estimators import (  # noqa: E402
+    average_probability_of_improvement,
+    iqm,
+    pooled_iqm,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
+from run_folders import pool_runs  # noqa: E402
+
+ENV = "InvertedPendulum-v5"  # threshold 900
+TOTAL, EVAL_EVERY, EPISODE = 5000, 1000, 100  # 5 evaluations, 50 episodes of 100 steps
+
+
+# ---------------------------------------------------------------- estimators
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 7, 8, 10, 13])
+def test_iqm_is_scipy_trim_mean(n):
+    scores = np.random.default_rng(n).normal(size=(n, 3))
+    assert iqm(scores) == pytest.approx(scipy.stats.trim_mean(scores, 0.25, axis=None))
+    assert iqm(scores, axis=0) == pytest.approx(scipy.stats.trim_mean(scores, 0.25, axis=0))
+
+
+def test_iqm_by_hand():
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5  # mean of 3, 4, 5, 6
+    assert iqm([1, 2, 3, 100]) == 2.5  # one cut at each end
+    assert iqm([1, 2, 30]) == 11.0  # n < 4: the plain mean
+
+
+def test_pooled_iqm_is_rliable_aggregate_iqm():
+    # rliable: trim_mean(scores, 0.25, axis=None) on a (runs x tasks) matrix
+    scores = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0], [4.0, 40.0]])
+    tasks = [scores[:, 0], scores[:, 1]]
+    # sorted: 1 2 3 4 10 20 30 40, cut 2 at each end: mean of 3, 4, 10, 20
+    assert pooled_iqm(tasks) == pytest.approx(9.25)
+    assert pooled_iqm(tasks) == pytest.approx(scipy.stats.trim_mean(scores, 0.25, axis=None))
+
+
+def test_probability_of_improvement_by_hand():
+    # pairs of x = [3, 4] and y = [1, 2, 3]: 3 beats 1 and 2, ties 3; 4 beats all three
+    assert probability_of_improvement([3, 4], [1, 2, 3]) == pytest.approx(5.5 / 6)
+    assert probability_of_improvement([1, 2, 3], [2, 2]) == pytest.approx(3 / 6)
+    assert probability_of_improvement([5, 6], [1, 2]) == 1.0
+    assert probability_of_improvement([1, 2], [5, 6]) == 0.0
+    assert probability_of_improvement([4, 1, 2], [4, 1, 2]) == 0.5  # rliable's identical case
+
+
+def test_probability_of_improvement_is_mann_whitney_u_over_nm():
+    rng = np.random.default_rng(1)
+    for n, m in [(3, 5), (10, 10), (5, 2)]:
+        x, y = rng.integers(0, 4, size=n), rng.integers(0, 4, size=m)  # with ties
+        u = scipy.stats.mannwhitneyu(x, y, alternative="greater").statistic
+        assert probability_of_improvement(x, y) == pytest.approx(u / (n * m))
+
+
+def test_average_probability_of_improvement_weighs_tasks_equally():
+    tasks_x = [np.array([5.0, 6.0]), np.array([0.0, 1.0, 2.0])]
+    tasks_y = [np.array([1.0, 2.0]), np.array([1.0, 1.0])]
+    # task 1: 1; task 2: pairs (0,1) 0, (1,1) 1/2, (2,1) 1, twice each: 3/6
+    assert average_probability_of_improvement(tasks_x, tasks_y) == pytest.approx(0.75)
+
+
+def test_bootstrap_of_two_values_by_hand():
+    # two runs, 0 and 1: a resample's mean is 0 (p = 1/4), 1/2 (p = 1/2) or 1 (p = 1/4), so the
+    # 2.5% and 97.5% quantiles are 0 and 1
+    point, low, high = stratified_bootstrap_ci(pooled_iqm, [np.array([0.0, 1.0])], reps=4000)
+    assert (point, low, high) == (0.5, 0.0, 1.0)
+
+
+def test_bootstrap_is_stratified_over_tasks():
+    # each resample keeps three runs of each task, so the pooled values are always 0 0 0 1 1 1
+    # and their IQM always 1/2; a bootstrap over all six runs together would vary
+    tasks = [np.zeros(3), np.ones(3)]
+    assert stratified_bootstrap_ci(pooled_iqm, tasks, reps=500) == (0.5, 0.5, 0.5)
+
+
+def test_bootstrap_resamples_each_algorithm_on_its_own():
+    x, y = [np.array([5.0, 6.0, 7.0])], [np.array([1.0, 2.0])]
+    estimate = stratified_bootstrap_ci(average_probability_of_improvement, x, y, reps=300)
+    assert estimate == (1.0, 1.0, 1.0)
+
+
+def test_bootstrap_curve_band_is_pointwise_and_reproducible():
+    curves = np.array([[0.0, 1.0, 5.0], [0.0, 3.0, 5.0], [0.0, 2.0, 5.0]])
+    point, low, high = stratified_bootstrap_ci(pooled_iqm, [curves], reps=1000, seed=3)
+    np.testing.assert_allclose(point, [0.0, 2.0, 5.0])
+    assert low[0] == high[0] == 0.0 and low[2] == high[2] == 5.0
+    assert 1.0 <= low[1] < 2.0 < high[1] <= 3.0
+    again = stratified_bootstrap_ci(pooled_iqm, [curves], reps=1000, seed=3)
+    np.testing.assert_array_equal(low, again[1])
+
+
+# ---------------------------------------------------------------- synthetic run folders
+
+
+def write_csv(path, columns):
+    """columns: {name: list of values}, None for an empty cell."""
+    names = list(columns)
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for row in zip(*columns.values()):
+            writer.writerow(["" if value is None else value for value in row])
+
+
+def make_run(root, script, seed, returns, *, blob="b1", dirty=False, provenance=True, **flags):
+    """A finished run of ENV: constant diagnostics, 100-step episodes, evaluation `returns`."""
+    total = flags.pop("total_timesteps", TOTAL)
+    unix_time = flags.pop("unix_time", 1000 + seed)
+    path = os.path.join(root, f"{ENV}__{script}__{seed}__{unix_time}")
+    os.makedirs(path)
+    config = {"env_id": ENV, "seed": seed, "total_timesteps": total, "eval_every": EVAL_EVERY}
+    config.update(runs_dir=root, threads=1, **flags)
+    if provenance:
+        config["provenance"] = {"git_commit": "c0", "script_blob": blob, "script_dirty": dirty}
+    with open(os.path.join(path, "config.json"), "w") as f:
+        json.dump(config, f)
+    steps = [EVAL_EVERY * (i + 1) for i in range(len(returns))]
+    write_csv(os.path.join(path, "eval.csv"), {"global_step": steps, "eval_return_mean": returns})
+    episodes = list(range(EPISODE, total + 1, EPISODE))
+    progress = {"global_step": episodes, "episodic_return": [1.0] * len(episodes)}
+    progress["replay_age"] = [None] + [100.0 * seed] * (len(episodes) - 1)  # first: no update
+    progress["replay_abs_td"] = [None] + [0.5] * (len(episodes) - 1)
+    if script != "ddpg_uniform":
+        progress["ess"] = [None] + [20.0] * (len(episodes) - 1)
+    write_csv(os.path.join(path, "progress.csv"), progress)
+    counts = {"replays": [0, 1, 2], "transitions": [10, 20, 10]}
+    write_csv(os.path.join(path, "replay_counts.csv"), counts)
+    return path
+
+
+UNIFORM = {1: [100.0] * 5, 2: [200.0] * 5, 3: [300.0] * 5}  # never reaches 900
+PROPORTIONAL = [0.0, 1000.0, 500.0, 1000.0, 1000.0]  # reaches 900 at 2000, drops once by 500
+RANK = [1000.0] * 5  # reaches 900 at the first evaluation
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    """Three seeds of each variant with known curves."""
+    root = str(tmp_path / "runs")
+    for seed in (1, 2, 3):
+        make_run(root, "ddpg_uniform", seed, UNIFORM[seed])
+        make_run(root, "ddpg_per_proportional", seed, PROPORTIONAL)
+        make_run(root, "ddpg_per_rank", seed, RANK)
+    return root
+
+
+def table_row(markdown, heading, label):
+    """The cells of the row starting with `label` in the table below `heading`."""
+    section = markdown.split(heading, 1)[1]
+    for line in section.splitlines():
+        if line.startswith(f"| {label} |"):
+            return [cell.strip() for cell in line.strip("|").split("|")]
+    raise AssertionError(f"no row {label!r} below {heading!r}")
+
+
+def test_run_records_are_known_exactly(sweep):
+    pools, refused = pool_runs([sweep])
+    assert refused == []
+    records = analyze.records_by_task(pools)[ENV]
+    proportional = records["ddpg_per_proportional"][0]
+    assert proportional["final"] == pytest.approx(2500 / 3)  # mean of 500, 1000, 1000
+    assert proportional["auc"] == 700.0
+    assert proportional["drop"] == 100.0  # 500 below the best at one of five evaluations
+    assert (proportional["steps"], proportional["episodes"]) == (2000, 20)
+    assert proportional["reached"] and proportional["ess"] == 20.0
+    uniform = records["ddpg_uniform"][1]
+    assert (uniform["final"], uniform["auc"], uniform["drop"]) == (200.0, 200.0, 0.0)
+    assert (uniform["steps"], uniform["episodes"], uniform["reached"]) == (TOTAL, 50, False)
+    assert uniform["replay_age"] == 200.0 and np.isnan(uniform["ess"])
+
+
+def test_results_table_on_known_runs(sweep):
+    pools, refused = pool_runs([sweep])
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    heading = f"### {ENV}"
+    uniform = table_row(markdown, heading, "uniform")
+    assert uniform[1:4] == ["3", "200 [100, 300]", "200 [100, 300]"]
+    assert uniform[5:] == ["5,000 [5,000, 5,000]", "50 [50, 50]", "0/3"]
+    rank = table_row(markdown, heading, "PER, rank-based")
+    assert rank[1:] == [
+        "3",
+        "1,000 [1,000, 1,000]",
+        "1,000 [1,000, 1,000]",
+        "0 [0, 0]",
+        "1,000 [1,000, 1,000]",
+        "10 [10, 10]",
+        "3/3",
+    ]
+    proportional = table_row(markdown, heading, "PER, proportional")
+    assert proportional[2:] == [
+        "833 [833, 833]",
+        "700 [700, 700]",
+        "100 [100, 100]",
+        "2,000 [2,000, 2,000]",
+        "20 [20, 20]",
+        "3/3",
+    ]
+    improvement = table_row(markdown, "## Probability", ENV)
+    assert improvement[2:] == ["1.00 [1.00, 1.00]", "1.00 [1.00, 1.00]"]
+    replayed = table_row(markdown, "## What each", f"{ENV} | PER, rank-based")
+    assert replayed[2:5] == ["200 [100, 300]", "0.500 [0.500, 0.500]", "20.000 [20.000, 20.000]"]
+    assert table_row(markdown, "## What each", f"{ENV} | uniform")[4] == "n/a"
+    assert "| InvertedPendulum-v5 | 900 |" in markdown
+
+
+# ---------------------------------------------------------------- pooling rules
+
+
+def refusals(root, **kwargs):
+    """{run folder name: reason} of the refused runs."""
+    _, refused = pool_runs([root], **kwargs)
+    return {os.path.basename(path): reason for path, reason in refused}
+
+
+def test_pooling_refuses_dirty_incomplete_and_unprovenanced_runs(sweep):
+    dirty = make_run(sweep, "ddpg_uniform", 4, [1.0] * 5, dirty=True)
+    short = make_run(sweep, "ddpg_uniform", 5, [1.0] * 4)  # stops at 4000 of 5000
+    bare = make_run(sweep, "ddpg_uniform", 6, [1.0] * 5, provenance=False)
+    refused = refusals(sweep)
+    assert set(refused) == {os.path.basename(p) for p in (dirty, short, bare)}
+    assert "script_dirty" in refused[os.path.basename(dirty)]
+    assert "incomplete" in refused[os.path.basename(short)]
+    assert "no provenance" in refused[os.path.basename(bare)]
+    allowed = refusals(sweep, allow_no_provenance=True)  # then it is one more script version
+    assert "script_blob None differs from b1" in allowed[os.path.basename(bare)]
+
+
+def test_pooling_keeps_the_largest_group_of_one_blob_and_one_set_of_flags(sweep):
+    other_blob = make_run(sweep, "ddpg_per_rank", 4, RANK, blob="b2")
+    other_flags = make_run(sweep, "ddpg_per_rank", 5, RANK, batch_size=64)
+    refused = refusals(sweep)
+    assert "script_blob b2 differs from b1" in refused[os.path.basename(other_blob)]
+    assert "flags differ: batch_size=64" in refused[os.path.basename(other_flags)]
+    pools, _ = pool_runs([sweep])
+    assert [run.seed for run in pools[ENV]["ddpg_per_rank"]] == [1, 2, 3]
+
+
+def test_pooling_breaks_a_tie_by_the_newest_run_and_keeps_one_run_a_seed(tmp_path):
+    root = str(tmp_path)
+    old = make_run(root, "ddpg_uniform", 1, [1.0] * 5, blob="old", unix_time=10)
+    make_run(root, "ddpg_uniform", 2, [1.0] * 5, blob="new", unix_time=20)
+    again = make_run(root, "ddpg_uniform", 2, [1.0] * 5, blob="new", unix_time=30)
+    refused = refusals(root)
+    assert set(refused) == {os.path.basename(old), f"{ENV}__ddpg_uniform__2__20"}
+    assert "newer" in refused[f"{ENV}__ddpg_uniform__2__20"]
+    pools, _ = pool_runs([root])
+    assert [run.path for run in pools[ENV]["ddpg_uniform"]] == [again]
+
+
+# ---------------------------------------------------------------- the command
+
+
+def analyze_command(*args):
+    command = [sys.executable, str(PLOTS / "analyze.py"), *args, "--reps", "100"]
+    return subprocess.run(command, capture_output=True, text=True, timeout=60)
+
+
+def test_command_writes_the_table_and_figures_and_names_refused_runs(sweep, tmp_path):
+    dirty = make_run(sweep, "ddpg_uniform", 4, [1.0] * 5, dirty=True)
+    out = tmp_path / "out"
+    result = analyze_command(sweep, "--out", str(out), "--diagnostics-env", ENV)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.splitlines() == [
+        f"skip {dirty}: " + refusals(sweep)[os.path.basename(dirty)]
+    ]
+    assert {p.name for p in out.iterdir()} == {
+        "results.md",
+        "learning_curves.png",
+        "replay_diagnostics.png",
+    }
+    assert "| PER, rank-based | 3 | 1,000 [1,000, 1,000] |" in (out / "results.md").read_text()
+
+
+@pytest.mark.parametrize("case", ["missing folder", "no runs", "all refused", "bad env"])
+def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
+    root = str(tmp_path / "runs")
+    os.makedirs(root)
+    args = [root]
+    if case == "missing folder":
+        args = [str(tmp_path / "nowhere")]
+    if case == "all refused":
+        make_run(root, "ddpg_uniform", 1, [1.0] * 2)
+    if case == "bad env":
+        make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+        args += ["--diagnostics-env", "Nope-v0"]
+    result = analyze_command(*args, "--out", str(tmp_path / "out"))
+    lines = result.stderr.splitlines()
+    assert result.returncode == 2
+    assert lines[-1].startswith("error: ") and "Traceback" not in result.stderr
+    assert len(lines) == (2 if case == "all refused" else 1)  # the refused run is named first
+    assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------- the teaching figure
+
+
+def test_rank_probabilities_and_weights_follow_the_formulas():
+    n = 1000
+    np.testing.assert_allclose(per_sampling.rank_probabilities(n, 0.0), np.full(n, 1 / n))
+    p = per_sampling.rank_probabilities(n, 0.7)
+    assert p.sum() == pytest.approx(1.0) and p[0] / p[9] == pytest.approx(10**0.7)
+    weights = per_sampling.importance_weights(p, 0.5)
+    ranks = np.arange(1, n + 1)
+    np.testing.assert_allclose(weights, (ranks / n) ** (0.7 * 0.5))  # (k / N)^(αβ)
