@@ -1,0 +1,338 @@
+"""Tests of the sweep runner, sweep/sweep.py.
+
+* the grid: expansion order, seed specs, the paper preset, how a run is recognised in config.json
+* --print-commands: one command per run, nothing written
+* bad input: exit code 2, one line on stderr, nothing written
+* real runs, each 200 steps of Pendulum-v1, in a throwaway git repository that holds copies of the
+  runner and of ddpg_uniform.py: a sweep where some runs fail (CartPole-v1's actions are discrete),
+  --commit, the provenance in config.json, resume, a Slurm array task, submitit's local executor
+"""
+
+import csv
+import importlib.util
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SPEC = importlib.util.spec_from_file_location("sweep_runner", REPO / "sweep" / "sweep.py")
+sweep = importlib.util.module_from_spec(SPEC)
+SPEC.loader.exec_module(sweep)
+
+TINY = ["--learning-starts", "100", "--eval-every", "100", "--eval-episodes", "1"]
+GRID = ["--scripts", "ddpg_uniform", "--env-ids", "Pendulum-v1", "--total-timesteps", "200"]
+ENV = dict(os.environ, OMP_NUM_THREADS="1")
+
+
+def git(repo, *args):
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+
+
+def make_repo(path):
+    """A git repository with the runner and ddpg_uniform.py as they are now, committed."""
+    (path / "sweep").mkdir(parents=True)
+    for name in ["ddpg_uniform.py", "sweep/sweep.py", "sweep/slurm.sbatch", ".gitignore"]:
+        shutil.copy(REPO / name, path / name)
+    git(path, "init", "-q")
+    git(path, "config", "user.name", "test")
+    git(path, "config", "user.email", "test@example.com")
+    git(path, "add", ".")
+    git(path, "commit", "-q", "-m", "start")
+    return path
+
+
+def run_sweep(repo, out, *args, env=ENV):
+    command = [sys.executable, str(repo / "sweep" / "sweep.py"), "--out", str(out), *args]
+    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+
+
+def run_folders(out, prefix=""):
+    return sorted(p for p in out.iterdir() if p.name.startswith(prefix) and "__" in p.name)
+
+
+def last_step(folder):
+    with open(folder / "eval.csv") as f:
+        return int(list(csv.DictReader(f))[-1]["global_step"])
+
+
+def config(folder):
+    return json.loads((folder / "config.json").read_text())
+
+
+# ---------------------------------------------------------------------- the grid
+
+
+def test_expand_goes_seed_by_seed_then_task_then_script():
+    runs = sweep.expand(["a", "b"], ["E1", "E2"], [1, 2], 100, ["--x", "1"])
+    order = [(run.seed, run.env_id, run.script) for run in runs]
+    assert order == [(s, e, x) for s in [1, 2] for e in ["E1", "E2"] for x in ["a", "b"]]
+    assert runs[0].args == ["--env-id", "E1", "--seed", "1", "--total-timesteps", "100",
+                            "--x", "1", "--threads", "1"]  # fmt: skip
+
+
+def test_parse_seeds():
+    assert sweep.parse_seeds(["1-3", "7"]) == [1, 2, 3, 7]
+    assert sweep.parse_seeds(["0"]) == [0]
+
+
+def test_paper_preset():
+    runs = sweep.paper_runs()
+    pendulum, mujoco = runs[:60], runs[60:]
+    assert len(runs) == 105 and len(set(runs)) == 105
+    assert {run.env_id for run in pendulum} == {"InvertedPendulum-v5", "InvertedDoublePendulum-v5"}
+    assert {run.env_id for run in mujoco} == {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"}
+    for group, seeds, steps, every in [
+        (pendulum, 10, 50_000, "1000"),
+        (mujoco, 5, 300_000, "5000"),
+    ]:
+        assert {run.seed for run in group} == set(range(1, seeds + 1))
+        assert {(run.total_timesteps, run.extra) for run in group} == {(steps, ("--eval-every", every))}  # fmt: skip
+        assert [run.seed for run in group] == sorted(run.seed for run in group)  # seed by seed
+        assert {run.script for run in group[:3]} == set(sweep.SCRIPTS)  # all scripts of a seed
+
+
+def fake_config(args, **values):
+    return {"env_id": "Pendulum-v1", "seed": 1, "total_timesteps": 200, "threads": 1,
+            "eval_every": 100, "save_model": False, "provenance": {"args": args}} | values  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "recorded, values, same",
+    [
+        (["--eval-every", "100"], {}, True),
+        (["--eval-every=100"], {}, True),  # spelled otherwise, same values
+        (["--eval-every", "100"], {"eval_every": 200}, False),  # config.json says otherwise
+        ([], {}, False),  # the requested --eval-every was not asked of that run
+        (["--eval-every", "100", "--buffer-size", "10"], {"buffer_size": 10}, False),  # other flags
+    ],
+)
+def test_same_run(recorded, values, same):
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ("--eval-every", "100"))
+    base = ["--env-id", "Pendulum-v1", "--seed", "1", "--total-timesteps", "200"]
+    cfg = fake_config(base + recorded + ["--threads", "1"], **values)
+    assert sweep.same_run(cfg, run) is same
+    assert sweep.same_run({k: v for k, v in cfg.items() if k != "provenance"}, run) is False
+
+
+def test_same_run_boolean_flags():
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ("--save-model",))
+    args = run.args
+    assert sweep.same_run(fake_config(args, save_model=True), run)
+    assert not sweep.same_run(fake_config(args, save_model=False), run)
+    off = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ("--no-save-model",))
+    assert sweep.same_run(fake_config(off.args), off)
+
+
+# ---------------------------------------------------------- commands and bad input
+
+
+def test_print_commands(tmp_path):
+    out = tmp_path / "out"
+    proc = run_sweep(REPO, out, "--preset", "paper", "--commit", "--print-commands")
+    lines = proc.stdout.splitlines()
+    assert proc.returncode == 0 and len(lines) == 105 and not out.exists()
+    words = shlex.split(lines[0])
+    assert words[:2] == [sys.executable, str(REPO / "sweep" / "sweep.py")]
+    assert words[2:] == ["--out", str(out), "--scripts", "ddpg_uniform", "--env-ids",
+                         "InvertedPendulum-v5", "--seeds", "1", "--total-timesteps", "50000",
+                         "--commit", "--", "--eval-every", "1000"]  # fmt: skip
+    assert "Hopper-v5" in lines[60] and "300000" in lines[60]
+
+
+ONE = ["--env-ids", "Pendulum-v1", "--seeds", "1"]
+BAD_INPUT = {
+    "unknown script": ONE + ["--total-timesteps", "100", "--scripts", "ddpg_foo"],
+    "seeds not a number": ONE[:3] + ["1-x", "--total-timesteps", "100"],
+    "seeds range backwards": ONE[:3] + ["3-1", "--total-timesteps", "100"],
+    "seed given twice": ONE + ["1-2", "--total-timesteps", "100"],
+    "unknown env": ["--env-ids", "NoSuchEnv-v0", "--seeds", "1", "--total-timesteps", "100"],
+    "no seeds": ONE[:2] + ["--total-timesteps", "100"],
+    "no steps": ONE,
+    "zero steps": ONE + ["--total-timesteps", "0"],
+    "workers 0": ONE + ["--total-timesteps", "100", "--workers", "0"],
+    "unknown option": ONE + ["--total-timesteps", "100", "--bogus"],
+    "reserved flag": ONE + ["--total-timesteps", "100", "--", "--seed", "3"],
+    "not a flag": ONE + ["--total-timesteps", "100", "--", "foo"],
+    "preset and grid": ["--preset", "paper", "--seeds", "1"],
+    "preset and flags": ["--preset", "paper", "--", "--eval-every", "10"],
+}
+
+
+@pytest.mark.parametrize("case", BAD_INPUT)
+def test_bad_input_exits_2_with_one_line(case, tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["--out", str(out), *BAD_INPUT[case]])
+    captured = capsys.readouterr()
+    assert exit_info.value.code == 2
+    assert captured.out == "" and captured.err.startswith("sweep.py: error: ")
+    assert captured.err.count("\n") == 1 and not out.exists()
+
+
+def test_bad_input_as_a_program(tmp_path):
+    proc = run_sweep(REPO, tmp_path / "out", *ONE[:3], "x", "--total-timesteps", "100")
+    assert proc.returncode == 2 and proc.stdout == "" and not (tmp_path / "out").exists()
+    assert proc.stderr.startswith("sweep.py: error: --seeds") and proc.stderr.count("\n") == 1
+
+
+# ------------------------------------------------------------------------ real runs
+
+
+def slurm_task(repo, task_id):
+    """What a Slurm array task does: line task_id of the printed commands, via slurm.sbatch."""
+    out, commands = repo / "sweep" / "runs", repo / "commands.txt"
+    proc = run_sweep(repo, out, *GRID, "--seeds", "1-3", "--print-commands", "--", *TINY)
+    commands.write_text(proc.stdout)
+    env = ENV | {"SLURM_ARRAY_TASK_ID": str(task_id)}
+    command = ["bash", str(repo / "sweep" / "slurm.sbatch"), str(commands)]
+    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def sweeps(tmp_path_factory):
+    """Three sweeps side by side (two repositories, made before the threads start):
+
+    * first: CartPole-v1 seed 1 fails, then Pendulum-v1 seed 1 finishes; with --commit, and with
+      someone else's change staged in the same repository;
+    * slurm: the Slurm array task 2 of three, with ddpg_uniform.py changed and not committed;
+    * submitit: one run through submitit's local executor.
+    """
+    repo = make_repo(tmp_path_factory.mktemp("repo"))
+    (repo / "notes.txt").write_text("someone else's work\n")
+    git(repo, "add", "notes.txt")
+    dirty = make_repo(tmp_path_factory.mktemp("dirty"))
+    script = dirty / "ddpg_uniform.py"
+    script.write_text(script.read_text() + "# a change not committed\n")
+    first = GRID[:3] + ["CartPole-v1", "Pendulum-v1", "--seeds", "1"] + GRID[4:]
+    jobs = {
+        "first": lambda: run_sweep(repo, repo / "sweep" / "runs", *first, "--workers", "1",
+                                   "--commit", "--", *TINY),
+        "slurm": lambda: slurm_task(dirty, 2),
+        "submitit": lambda: run_sweep(repo, repo / "sweep" / "submitit", *GRID, "--seeds", "4",
+                                      "--submitit", "--cluster", "local", "--", *TINY),
+    }  # fmt: skip
+    with ThreadPoolExecutor(len(jobs)) as pool:
+        futures = {name: pool.submit(job) for name, job in jobs.items()}
+    return {name: future.result() for name, future in futures.items()} | {
+        "repo": repo,
+        "dirty": dirty,
+    }
+
+
+def test_failed_run_reported_and_the_others_finish(sweeps):
+    proc, out = sweeps["first"], sweeps["repo"] / "sweep" / "runs"
+    assert proc.returncode == 1
+    assert "FAILED CartPole-v1__ddpg_uniform__1: exit code 2\n    command: " in proc.stderr
+    assert "ddpg_uniform.py --env-id CartPole-v1 --seed 1 --total-timesteps 200" in proc.stderr
+    assert "| ddpg_uniform.py: error: --env-id CartPole-v1: DDPG needs a 1-D Box" in proc.stderr
+    # reported at once: before the next run has finished
+    failed, finished = proc.stderr.index("FAILED"), proc.stderr.index("finished Pendulum-v1")
+    assert failed < finished
+    assert "1 runs finished, 1 failed" in proc.stdout
+    assert "  failed: CartPole-v1__ddpg_uniform__1: exit code 2" in proc.stdout
+    (log,) = (out / sweep.RUNNING).glob("CartPole-v1__ddpg_uniform__1__*/sweep.log")
+    assert "DDPG needs a 1-D Box" in log.read_text()
+
+
+def test_finished_run_is_in_out(sweeps):
+    out = sweeps["repo"] / "sweep" / "runs"
+    (folder,) = run_folders(out)
+    assert folder.name.split("__")[:3] == ["Pendulum-v1", "ddpg_uniform", "1"]
+    assert last_step(folder) == 200 and (folder / "sweep.log").exists()
+    assert config(folder)["runs_dir"] == str(out)
+
+
+def test_provenance(sweeps):
+    repo = sweeps["repo"]
+    (folder,) = run_folders(repo / "sweep" / "runs")
+    provenance = config(folder)["provenance"]
+    assert provenance["git_commit"] == git(repo, "rev-parse", "HEAD~1")  # before its own commit
+    assert git(repo, "rev-parse", "HEAD~1:ddpg_uniform.py") == provenance["script_blob"]
+    assert git(repo, "hash-object", "ddpg_uniform.py") == provenance["script_blob"]
+    assert provenance["script_dirty"] is False
+    assert provenance["args"] == ["--env-id", "Pendulum-v1", "--seed", "1",
+                                  "--total-timesteps", "200", *TINY, "--threads", "1"]  # fmt: skip
+
+
+def test_provenance_of_a_changed_script_in_a_slurm_array_task(sweeps):
+    proc, repo = sweeps["slurm"], sweeps["dirty"]
+    assert proc.returncode == 0, proc.stderr
+    (folder,) = run_folders(repo / "sweep" / "runs")
+    assert config(folder)["seed"] == 2 and last_step(folder) == 200
+    provenance = config(folder)["provenance"]
+    assert provenance["git_commit"] == git(repo, "rev-parse", "HEAD")
+    assert provenance["script_blob"] == git(repo, "hash-object", "ddpg_uniform.py")
+    assert provenance["script_blob"] != git(repo, "rev-parse", "HEAD:ddpg_uniform.py")
+    assert provenance["script_dirty"] is True
+
+
+def test_commit_takes_the_run_files_only(sweeps):
+    repo = sweeps["repo"]
+    (folder,) = run_folders(repo / "sweep" / "runs")
+    assert git(repo, "log", "--format=%s").splitlines() == [f"sweep: {folder.name}", "start"]
+    files = git(repo, "show", "--name-only", "--format=", "HEAD").splitlines()
+    expected = {p.name for p in folder.iterdir() if p.suffix in (".json", ".csv")}
+    assert {Path(f).parent.name for f in files} == {folder.name}
+    assert {Path(f).name for f in files} == expected >= {"config.json", "eval.csv", "progress.csv"}
+    status = git(repo, "status", "--porcelain", "--", "notes.txt", "sweep/runs")
+    assert status == "A  notes.txt"  # still staged, not committed; the logs are ignored
+
+
+def test_submitit_local(sweeps):
+    proc = sweeps["submitit"]
+    assert proc.returncode == 0, proc.stderr
+    assert "1 runs finished, 0 failed" in proc.stdout
+    (folder,) = run_folders(sweeps["repo"] / "sweep" / "submitit")
+    assert last_step(folder) == 200 and config(folder)["seed"] == 4
+
+
+@pytest.fixture(scope="module")
+def resumed(sweeps):
+    """A copy of the first sweep's runs: seed 1 is done; seed 2 has a folder cut short in out and
+    the leftovers of a killed attempt in _running/; a run of seed 1 with other flags, not finished.
+    Then the sweep of seeds 1 and 2 again."""
+    repo = sweeps["repo"]
+    out = repo / "sweep" / "resume"
+    shutil.copytree(repo / "sweep" / "runs", out)
+    (seed1,) = run_folders(out)
+    stem = seed1.name.rsplit("__", 1)[0]  # Pendulum-v1__ddpg_uniform__1
+    short = out / f"{stem[:-1]}2__1"
+    other = out / f"{stem}__1"
+    for folder, key, index, value in [(short, "seed", "--seed", 2),
+                                      (other, "learning_starts", "--learning-starts", 150)]:  # fmt: skip
+        shutil.copytree(seed1, folder)
+        cfg = config(folder)
+        args = cfg["provenance"]["args"]
+        cfg[key], args[args.index(index) + 1] = value, str(value)
+        (folder / "config.json").write_text(json.dumps(cfg))
+        (folder / "eval.csv").write_text("global_step\n100\n")  # not finished
+    killed = out / sweep.RUNNING / sweep.Run("ddpg_uniform", "Pendulum-v1", 2, 200, tuple(TINY)).key
+    (killed / f"{stem[:-1]}2__123").mkdir(parents=True)
+    before = (seed1 / "eval.csv").read_text()
+    proc = run_sweep(repo, out, *GRID, "--seeds", "1-2", "--", *TINY)
+    return proc, out, before, seed1, short, other, killed
+
+
+def test_resume_skips_the_done_and_reruns_the_rest(resumed):
+    proc, out, before, seed1, short, other, killed = resumed
+    assert proc.returncode == 0, proc.stderr
+    assert "2 runs: 1 done already, 1 to run" in proc.stdout
+    assert (seed1 / "eval.csv").read_text() == before  # skipped, untouched
+    assert not short.exists() and not killed.exists()  # removed: nothing to pool twice
+    assert other.exists()  # another sweep's run: left alone
+    for seed in [1, 2]:
+        run = sweep.Run("ddpg_uniform", "Pendulum-v1", seed, 200, tuple(TINY))
+        (folder,) = sweep.attempts(out, run)  # exactly one folder of each run
+        assert sweep.finished(folder)
+    assert len(run_folders(out)) == 3  # the two runs and the run with other flags
+    respelled = ("--learning-starts=100", "--eval-every=100", "--eval-episodes", "1")
+    assert sweep.done_folder(out, sweep.Run("ddpg_uniform", "Pendulum-v1", 2, 200, respelled))
+    fewer = sweep.Run("ddpg_uniform", "Pendulum-v1", 2, 200, tuple(TINY[:4]))
+    assert sweep.done_folder(out, fewer) is None  # the run asked for --eval-episodes too
