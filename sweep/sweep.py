@@ -361,10 +361,11 @@ def finish(launch, commit):
     config = read_config(folder)
     config["runs_dir"] = str(out)  # where the folder is about to move
     config["provenance"] = launch.provenance
-    (folder / "config.json").write_text(json.dumps(config, indent=2))
     if not (same_run(config, launch.run) and finished(folder)):
         error = "no final evaluation, or config.json lacks a flag as given (abbreviated?)"
         return dataclasses.replace(result, error=error)
+    # Only finished runs get provenance, so that no analysis pools a run left in _running/.
+    (folder / "config.json").write_text(json.dumps(config, indent=2))
     os.replace(launch.staging / LOG, folder / LOG)
     final = out / folder.name
     folder.rename(final)
