@@ -2,6 +2,7 @@
 
     python benchmarks/bench_sps.py            # about 15 minutes on 2 cores
     python benchmarks/bench_sps.py --quick    # one round, shorter runs
+    python benchmarks/bench_sps.py --baseline HEAD~1   # also uniform as it was at a revision
 
 Three measurements, all in this one run, so that their ratios share the machine's state:
 
@@ -17,6 +18,10 @@ Three measurements, all in this one run, so that their ratios share the machine'
    random transitions and timed in-process on what a step asks of it: add one transition, sample a
    batch, update its priorities. Its cost above uniform's, added to uniform's measured time per
    step, gives the projected PER / uniform ratio at a full buffer.
+
+With --baseline REV, ddpg_uniform.py as it was at git revision REV runs in every round too, in
+the same rotation, so that a change's cost to uniform's SPS is measured in the same run as the
+change (the ratio now / REV, median of the rounds' ratios).
 """
 
 import argparse
@@ -27,6 +32,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 
@@ -38,6 +44,7 @@ sys.path.insert(0, ROOT)
 SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
 BARS = {"defaults (buffer 1e4, batch 32)": 0.95, "buffer 1e6, batch 256": 0.90}  # PER / uniform
 ENV_ID = "Hopper-v5"
+BASELINE_DIR = tempfile.mkdtemp(prefix="bench-baseline-")  # scripts of --baseline REV
 OBS_DIM, ACTION_DIM = 11, 3  # Hopper-v5
 
 
@@ -50,9 +57,28 @@ def steady_sps(progress_csv, after_step):
     return (s2 - s1) / (s2 / sps2 - s1 / sps1)
 
 
+def script_file(script):
+    """scripts are named `name` (the working tree) or `name@REV` (extracted by at_revision)."""
+    name, _, rev = script.partition("@")
+    return os.path.join(BASELINE_DIR if rev else ROOT, f"{name}.py")
+
+
+def at_revision(rev, names):
+    """Extract the files `names` as they were at git revision rev into BASELINE_DIR."""
+    archive = subprocess.run(
+        ["git", "-C", ROOT, "archive", "--format=tar", rev, *names], capture_output=True
+    )
+    if archive.returncode:
+        sys.exit(f"bench_sps.py: error: --baseline {rev}: {archive.stderr.decode().strip()}")
+    with tempfile.TemporaryFile() as f:
+        f.write(archive.stdout)
+        f.seek(0)
+        tarfile.open(fileobj=f).extractall(BASELINE_DIR, filter="data")
+
+
 def run_script(script, flags, learning_starts, steps, threads):
     with tempfile.TemporaryDirectory() as runs_dir:
-        command = [sys.executable, os.path.join(ROOT, f"{script}.py"), "--env-id", ENV_ID]
+        command = [sys.executable, script_file(script), "--env-id", ENV_ID]
         command += ["--total-timesteps", str(learning_starts + steps), "--runs-dir", runs_dir]
         command += ["--learning-starts", str(learning_starts), "--eval-every", "10000000"]
         command += ["--eval-episodes", "1", "--threads", str(threads)] + flags
@@ -132,7 +158,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one round of shorter runs")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of every run")
+    parser.add_argument("--baseline", metavar="REV", help="also run ddpg_uniform.py as at REV")
     args = parser.parse_args()
+    scripts = list(SCRIPTS)
+    if args.baseline:
+        at_revision(args.baseline, ["ddpg_uniform.py"])
+        scripts.append(f"ddpg_uniform@{args.baseline}")
     rounds, steps = (1, 1500) if args.quick else (5, 3000)
     configs = {
         "defaults (buffer 1e4, batch 32)": ([], 10_000, 32),
@@ -145,17 +176,18 @@ def main():
     learning_starts = 640
     print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
     for name, (flags, buffer_size, batch_size) in configs.items():
-        sps = {script: [] for script in SCRIPTS}
+        sps = {script: [] for script in scripts}
         for r in range(rounds):
-            # Alternate, so that drift in the machine hits all three alike, and rotate, so that
-            # no script always runs first.
-            for script in SCRIPTS[r % 3 :] + SCRIPTS[: r % 3]:
+            # Alternate, so that drift in the machine hits all scripts alike, and rotate, so
+            # that no script always runs first.
+            k = r % len(scripts)
+            for script in scripts[k:] + scripts[:k]:
                 sps[script].append(run_script(script, flags, learning_starts, steps, args.threads))
         median = {script: statistics.median(values) for script, values in sps.items()}
         # PER / uniform within each round, where the two ran minutes apart; then the median.
         ratio = {
             script: statistics.median(p / u for p, u in zip(sps[script], sps["ddpg_uniform"]))
-            for script in SCRIPTS
+            for script in scripts
         }
         floor = floor_step_time(batch_size, args.threads)
         replay = {script: replay_step_time(script, buffer_size, batch_size) for script in SCRIPTS}
@@ -178,6 +210,14 @@ def main():
             print(
                 f"  {script} / uniform: {ratio[script]:.3f} measured (median of the rounds),"
                 f" {projected:.3f} projected at a full buffer; bar >= {BARS[name]}: {verdict}"
+            )
+        if args.baseline:
+            old = f"ddpg_uniform@{args.baseline}"
+            rounds_sps = " ".join(f"{value:.1f}" for value in sps[old])
+            print(f"  {old}: {median[old]:.1f} SPS   {rounds_sps}")
+            print(
+                f"  ddpg_uniform now / at {args.baseline}: {1 / ratio[old]:.3f}"
+                " (median of the rounds' ratios)"
             )
         two = statistics.median(
             run_script("ddpg_uniform", flags, learning_starts, steps, threads=2)

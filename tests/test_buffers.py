@@ -356,6 +356,22 @@ def test_proportional_eps_is_added_to_abs_td():
     assert p[0] > 0 and np.isclose(p[0] / p[2], (eps / (1 + eps)) ** 0.8)
 
 
+@pytest.mark.parametrize("alpha", [6.5, 7.8])
+def test_proportional_zero_error_keeps_eps_alpha_under_flush_to_zero(alpha):
+    """The scripts run with flush-to-zero on. In float32, (0 + 1e-6)^6.5 ~ 1e-39 is a denormal
+    and becomes 0, so that transition would never be replayed again; in float64 it is not."""
+    rb = make_buffer(PROPORTIONAL, 4, alpha=alpha, eps=DEFAULT_EPS)
+    fill(rb, 4)
+    flush = torch.set_flush_denormal(True)
+    assert flush, "test design: this CPU cannot flush denormals"
+    try:
+        rb.update_priorities(np.arange(4), torch.tensor([0.0, 1.0, 2.0, 3.0]))
+    finally:
+        torch.set_flush_denormal(False)
+    leaf = float(rb.priorities[np.array([0])][0])
+    assert leaf > 0 and np.isclose(leaf, DEFAULT_EPS**alpha, rtol=1e-12)
+
+
 def test_new_transitions_enter_at_the_running_max_priority(per_script):
     capacity, n = 20, 10
     rb, model = make_per(per_script, capacity, n)

@@ -478,17 +478,28 @@ PER_BAD = {
     "alpha-negative": (["--alpha", "-0.1"], ["alpha"]),
     "beta0-above-one": (["--beta0", "1.5"], ["beta0"]),
 }
-BAD_CASES = [(s, c) for s in SCRIPTS for c in COMMON_BAD] + [
-    (s, c) for s in PER_SCRIPTS for c in PER_BAD
-]
+VARIANT_BAD = {
+    # (|TD error| + eps)^alpha overflows float64 for the largest float32 |TD error|
+    PROPORTIONAL: {"alpha-overflows-float64": (["--alpha", "8"], ["alpha"])},
+    # 10000^-100 underflows float64
+    RANK: {"alpha-underflows-float64": (["--alpha", "100", "--buffer-size", "10000"], ["alpha"])},
+}
+BAD_CASES = (
+    [(s, c) for s in SCRIPTS for c in COMMON_BAD]
+    + [(s, c) for s in PER_SCRIPTS for c in PER_BAD]
+    + [(s, c) for s in PER_SCRIPTS for c in VARIANT_BAD[s]]
+)
+
+
+def bad_case(script, case):
+    return {**COMMON_BAD, **PER_BAD, **VARIANT_BAD.get(script, {})}[case]
 
 
 @pytest.fixture(scope="module")
 def bad_input_results(tmp_path_factory):
-    cases = {**COMMON_BAD, **PER_BAD}
     return run_scripts_forked(
         {
-            (s, c): (s, BAD_BASE + cases[c][0], tmp_path_factory.mktemp(f"bad-{s}-{c}"))
+            (s, c): (s, BAD_BASE + bad_case(s, c)[0], tmp_path_factory.mktemp(f"bad-{s}-{c}"))
             for s, c in BAD_CASES
         }
     )
@@ -497,13 +508,47 @@ def bad_input_results(tmp_path_factory):
 @pytest.mark.parametrize("script,case", BAD_CASES)
 def test_bad_input_exits_2_with_one_line(script, case, bad_input_results):
     run = bad_input_results[(script, case)]
-    _, needles = {**COMMON_BAD, **PER_BAD}[case]
+    _, needles = bad_case(script, case)
     assert run.returncode == 2, run.describe()
     assert "Traceback" not in run.stderr, run.describe()
     lines = run.stderr.splitlines()
     assert len(lines) == 1 and lines[0].strip(), run.describe()
     assert any(n.lower() in lines[0].lower() for n in needles), (needles, lines[0])
     assert not (run.cwd / "runs").exists(), run.describe()
+
+
+def parses(script, flags):
+    """Does the script's parse_args accept these flags (in-process, no run)?"""
+    try:
+        load(script).parse_args(flags)
+        return True
+    except SystemExit:
+        return False
+
+
+@pytest.mark.parametrize("eps", [1e-6, 1e-2, 1.0])
+@pytest.mark.parametrize("buffer_size", [100, 10_000, 1_000_000])
+def test_proportional_alpha_bound_is_where_float64_priorities_stop(eps, buffer_size, capsys):
+    """The largest alpha: (float32 max + eps)^alpha * buffer_size <= float64 max, and
+    eps^alpha >= the smallest normal float64 (flush-to-zero would make it 0)."""
+    f64 = np.finfo(np.float64)
+    bound = (math.log(f64.max) - math.log(buffer_size)) / math.log(np.finfo(np.float32).max + eps)
+    if eps < 1:
+        bound = min(bound, math.log(f64.tiny) / math.log(eps))
+    flags = ["--eps", str(eps), "--buffer-size", str(buffer_size)]
+    assert parses(PROPORTIONAL, flags + ["--alpha", repr(bound * (1 - 1e-9))])
+    assert not parses(PROPORTIONAL, flags + ["--alpha", repr(bound * (1 + 1e-9))])
+    assert "--alpha" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("buffer_size", [100, 10_000, 1_000_000])
+def test_rank_alpha_bound_is_where_the_last_rank_weight_stops(buffer_size, capsys):
+    """The largest alpha keeps buffer_size^-alpha a normal float64."""
+    bound = -math.log(np.finfo(np.float64).tiny) / math.log(buffer_size)
+    flags = ["--buffer-size", str(buffer_size)]
+    assert parses(RANK, flags + ["--alpha", repr(bound * (1 - 1e-9))])
+    assert not parses(RANK, flags + ["--alpha", repr(bound * (1 + 1e-9))])
+    assert "--alpha" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- end to end
@@ -633,10 +678,9 @@ def test_eval_csv(e2e_run):
     every = int(flag_value(e2e_run.args, "--eval-every"))
     env_id = flag_value(e2e_run.args, "--env-id")
     max_steps = gym.spec(env_id).max_episode_steps
-    # a row for each eval before the end, plus one at the end
-    assert len(rows) >= (total - 1) // every + 1, rows
-    step = column(rows, "global_step")
-    assert np.all(np.diff(step) >= 0) and step[-1] >= total - 1, step
+    # a row every `every` steps, and one at the end if the last step is not such a step
+    expected = list(range(every, total + 1, every)) + ([total] if total % every else [])
+    assert column(rows, "global_step").tolist() == expected
     mean, std = column(rows, "eval_return_mean"), column(rows, "eval_return_std")
     assert np.all(std == 0), std  # --eval-episodes 1: the spread of one return is 0
     if env_id == "Pendulum-v1":
