@@ -84,9 +84,24 @@ def to_tensor(x):
 
 
 def close(actual, expected, what, **tolerance):
+    """Assert actual == expected within tolerance; the message names the formula (what) and
+    shows the values that differ, expected against got (read by students: coursework/)."""
     actual = torch.as_tensor(actual, dtype=torch.float64)
     expected = torch.as_tensor(expected, dtype=torch.float64)
-    torch.testing.assert_close(actual, expected, **(tolerance or TOL), msg=lambda m: f"{what}: {m}")
+    tolerance = tolerance or TOL
+    message = lambda m: f"{what}: {m}{differing_values(actual, expected, **tolerance)}"  # noqa: E731
+    torch.testing.assert_close(actual, expected, **tolerance, msg=message)
+
+
+def differing_values(actual, expected, rtol, atol, shown=4):
+    """Lines 'at (index): expected e, got a' for the first few values outside the tolerance."""
+    if actual.shape != expected.shape:
+        return f"\nshape: expected {tuple(expected.shape)}, got {tuple(actual.shape)}"
+    if actual.dim() == 0:
+        return ""  # torch's message already shows both scalars
+    differ = ~torch.isclose(actual, expected, rtol=rtol, atol=atol, equal_nan=True)
+    first = [tuple(i) for i in differ.nonzero().tolist()[:shown]]
+    return "".join(f"\n  at {i}: expected {expected[i]:.8g}, got {actual[i]:.8g}" for i in first)
 
 
 def adam(params, grads, state, lr, weight_decay):
@@ -341,7 +356,8 @@ def test_progress_rows_are_the_means_of_each_episodes_updates(run, redone):
         for key, value in expected.items():
             got = cell(row, key)
             assert got is not None, f"progress.csv row {n}: {key} is empty"
-            assert np.isclose(got, value, rtol=1e-5, atol=1e-6), f"row {n} {key}: {got} != {value}"
+            message = f"progress.csv row {n} {key}: expected {value}, got {got}"
+            assert np.isclose(got, value, rtol=1e-5, atol=1e-6), message
         for key in set(row) - set(expected) - {"sps"}:
             assert row[key] == "", f"progress.csv row {n}: {key} should be empty (no update)"
 
