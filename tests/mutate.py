@@ -38,7 +38,7 @@ MUTANTS = [
     (ALL, "qf_target(batch.next_observations, actor_target(batch.next_observations))", "qf_target(batch.observations, actor_target(batch.next_observations))", "target: Q' at s, not s'"),
     (ALL, "qf_target(batch.next_observations, actor_target(batch.next_observations))", "qf_target(batch.next_observations, batch.actions)", "target: stored action, not mu'(s')"),
     # the critic's loss and optimizer
-    (ALL, "td_error = target_q - q", "td_error = q - target_q", "TD error sign (EQUIVALENT: only delta^2 and |delta| are used)"),
+    (ALL, "td_error = target_q - q", "td_error = q - target_q", "TD error sign"),
     (UNIFORM, "qf_loss = td_error.pow(2).mean()", "qf_loss = td_error.abs().mean()", "critic loss: L1"),
     (UNIFORM, "qf_loss = td_error.pow(2).mean()", "qf_loss = td_error.pow(2).sum()", "critic loss: sum, not mean"),
     (ALL, "weight_decay=2 * args.critic_l2", "weight_decay=args.critic_l2", "L2: half the gradient"),
@@ -97,7 +97,7 @@ MUTANTS = [
     (PROPORTIONAL, "self.priorities.update(indices, priorities**self.alpha)", "self.priorities.update(indices, priorities)", "proportional: no alpha"),
     (PROPORTIONAL, "self.priorities.update(self.pos, self.max_priority**self.alpha)", "self.priorities.update(self.pos, self.max_priority)", "proportional: new priority without alpha"),
     (PROPORTIONAL, "td_errors = torch.as_tensor(td_errors).numpy(force=True).astype(np.float64)", "td_errors = torch.as_tensor(td_errors).numpy(force=True)", "proportional: float32 priorities"),
-    (PROPORTIONAL, "probabilities = self.priorities[indices] / self.priorities.total", "probabilities = self.priorities[indices] / len(self)", "proportional: P not normalised by the total"),
+    (PROPORTIONAL, "probabilities = self.priorities[indices] / self.priorities.total", "probabilities = self.priorities[indices] / len(self)", "proportional: P not normalised by the total (EQUIVALENT: the total cancels in the normalisation)"),
     (PROPORTIONAL, "no_overflow = (np.log(f64.max) - np.log(args.buffer_size)) /", "no_overflow = np.log(f64.max) /", "alpha bound ignores the buffer size"),
     (PROPORTIONAL, "no_underflow = np.log(f64.tiny) / np.log(args.eps) if args.eps < 1 else np.inf", "no_underflow = np.inf", "alpha bound ignores underflow"),
     (RANK, "and args.alpha * np.log(args.buffer_size) <= -np.log(np.finfo(np.float64).tiny)", "and args.alpha <= -np.log(np.finfo(np.float64).tiny)", "rank alpha bound ignores the buffer size"),
@@ -119,12 +119,14 @@ def scratch_copy():
 
 
 def kill_suite(files):
+    """The fast tests of the mutated scripts: test_formulas for those scripts, all of
+    test_buffers, and test_scripts but for its end-to-end runs (minutes, and covered above)."""
     stems = " or ".join(Path(f).stem for f in files)
     fast = "ou or tiny or bad or bound or interface or defaults"
     return [
         ["tests/test_formulas.py", "-k", stems],
-        ["tests/test_buffers.py", "-k", stems],
-        ["tests/test_scripts.py", "-k", f"({stems}) and ({fast})"],
+        ["tests/test_buffers.py"],
+        ["tests/test_scripts.py", "-k", fast],
     ]
 
 
