@@ -3,17 +3,6 @@
 Two structures, one per PER variant. Each call handles a whole minibatch: one call samples it,
 one call updates its priorities.
 
-The work is done by short loops compiled with numba (`@numba.njit`): they read as plain Python and
-run as machine code. A tree walk is a chain of dependent scalar steps; numpy can only vectorize it
-across the batch, one call per tree level, and a numpy call costs about a microsecond however small
-its array. The numpy-only version of this module took 51 us per sample-and-update step of SumTree
-at N = 1e4, B = 32; the compiled loops take about 6 us (benchmarks/bench_sumtree.py). The methods
-pass contiguous int64 / float64 arrays on, so each loop is compiled once, on first use (about 10 s
-for all of them), and cached in __pycache__. An update checks its values inside its compiled loop,
-before it changes anything, and Python raises for what the check found. Inside the training loop
-each call into numpy, numba or torch costs several microseconds, because the network update evicts
-the caches in between; so an update is one compiled call, not a check and then a change.
-
 SumTree (proportional PER)
     A complete binary tree stored in one array. The leaves hold the priorities, every parent holds
     the sum of its two children, so the root holds the total. To draw leaf i with probability
@@ -31,8 +20,7 @@ RankedPriorities (rank-based PER)
     The paper keeps a binary heap and, like its authors' code, reads the heap array as if it were
     sorted, re-sorting every 100 updates; between re-sorts the ranks (and so the importance
     weights) are wrong. A balanced search tree with subtree sizes would be exact, but it is long,
-    fiddly code (rotations or splits), and in pure Python it costs an interpreted operation per
-    element (sortedcontainers.SortedList: about 3.4 ms per step at N = 1e6, B = 256 here).
+    fiddly code (rotations or splits).
 
     This class is exact and needs only sorted arrays, merges and binary searches. It keeps
       - a *snapshot*: every stored key, sorted, as it was at the last rebuild;
@@ -43,20 +31,34 @@ RankedPriorities (rank-based PER)
     log grows past `rebuild_every` entries, it is merged into a new snapshot in O(N).
     Cost per step (sample B, then update B): O(B log N + L) for a log of L <= rebuild_every
     entries, plus the O(N) rebuild every ~rebuild_every / B steps; the ranks are exact at every
-    call, whenever the rebuilds come. The log and the stale positions are changed in place, in
-    arrays with room for about rebuild_every entries, so that an update returns no new arrays.
-    Memory: 25 bytes per slot, plus those three small arrays. Measured here
-    (benchmarks/bench_sumtree.py), a step of sample and update takes about 23 us at N = 1e4,
-    B = 32 and 450 us at N = 1e6, B = 256, against 6 us and 56 us for SumTree. At 1e6 most of it
-    is cache misses: binary searches in an 8 MB snapshot and an 8 MB table of cumulative weights.
+    call, whenever the rebuilds come. Memory: 25 bytes per slot, plus the three small arrays.
 
     A key packs (priority, index) into one int64 whose ascending order is rank order: priority
     descending, ties broken by the smaller index. Priorities are rounded to float32 for that
     (the precision of the TD errors they come from), and read back from the keys.
+
+Both check an update's values before they change anything: a rejected update changes nothing.
+
+Speed
+    The loops are compiled with numba (`@numba.njit`): they read as plain Python and run as machine
+    code. A tree walk is a chain of dependent scalar steps; numpy can only vectorize it across the
+    batch, one call per tree level, at about a microsecond per call however small its array. The
+    methods pass contiguous int64 / float64 arrays on, so each loop is compiled once, on first use
+    (about 10 s for all of them), and cached in __pycache__. Inside the training loop every call
+    into numpy, numba or torch costs several microseconds, because the network update evicts the
+    caches in between; so an update is one compiled call, its checks included, and the log and
+    stale positions are changed in place, in arrays with room to spare, rather than returned anew.
+    benchmarks/bench_sumtree.py times a step of sample and update; at 1e6 entries most of
+    RankedPriorities' time is cache misses, in binary searches of an 8 MB snapshot and an 8 MB
+    table of cumulative weights. (A balanced tree in pure Python, sortedcontainers.SortedList,
+    took about 3.4 ms per step at N = 1e6, B = 256, several times as long.)
 """
 
 import numba
 import numpy as np
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # RankedPriorities' keys hold float32 priorities
+TOO_LARGE_FOR_FLOAT32 = f"priorities must be at most {FLOAT32_MAX:g}"
 
 
 def _as_update(indices, priorities):
@@ -64,7 +66,7 @@ def _as_update(indices, priorities):
     the compiled loops are built for. Arrays that are that already are not copied.
 
     TypeError for non-integer indices, ValueError for mismatched shapes. The values are checked
-    by the compiled update itself (`_first_problem`), before it changes anything.
+    by the compiled update itself (`_check_update`), before it changes anything.
     """
     indices = np.ascontiguousarray(indices)
     priorities = np.ascontiguousarray(priorities, dtype=np.float64)
@@ -80,31 +82,18 @@ def _as_update(indices, priorities):
     return indices, priorities
 
 
-def _raise_for(problem, capacity, largest=np.inf):
-    """Raise the error for what _first_problem found, if anything: IndexError for an index
-    outside [0, capacity), ValueError for a negative, NaN or infinite priority or one above
-    largest."""
-    if problem == "index":
-        raise IndexError(f"indices must lie in [0, {capacity})")
-    if problem == "priority":
-        raise ValueError("priorities must be finite and non-negative")
-    if problem == "too large":
-        raise ValueError(f"priorities must be at most {largest:g}")
-
-
 @numba.njit(cache=True)
-def _first_problem(indices, priorities, capacity, largest):
-    """The first check an update fails: "index" (an index outside [0, capacity)), else
-    "priority" (a negative, NaN or infinite priority) or "too large" (a priority above largest),
-    whichever comes first, else "" (none)."""
+def _check_update(indices, priorities, capacity, float32):
+    """Raise for the first check an update fails: IndexError for an index outside [0, capacity),
+    else ValueError for a negative, NaN or infinite priority or, if float32, one too large for a
+    float32, whichever comes first."""
     if not _all_within(indices, capacity):
-        return "index"
+        raise IndexError(f"indices must lie in [0, {capacity})")
     for priority in priorities:
         if not 0 <= priority < np.inf:  # False for NaN too
-            return "priority"
-        if priority > largest:
-            return "too large"
-    return ""
+            raise ValueError("priorities must be finite and non-negative")
+        if float32 and priority > FLOAT32_MAX:
+            raise ValueError(TOO_LARGE_FOR_FLOAT32)  # numba cannot format a float at run time
 
 
 def _check_indices(indices, capacity):
@@ -141,18 +130,15 @@ def _set_leaves(tree, size, capacity, indices, priorities):
 
     In order, so of repeated indices the last write wins. Each parent is recomputed as the sum of
     its current children, never adjusted by a delta, so rounding errors cannot accumulate.
-    Returns what _first_problem finds, and changes nothing if it finds anything.
+    Checks every value first (`_check_update`), so a rejected update changes nothing.
     """
-    problem = _first_problem(indices, priorities, capacity, np.inf)
-    if problem:
-        return problem
+    _check_update(indices, priorities, capacity, False)
     for i in range(indices.size):
         node = size + indices[i]
         tree[node] = priorities[i]
         while node > 1:
             node >>= 1
             tree[node] = tree[2 * node] + tree[2 * node + 1]
-    return problem
 
 
 @numba.njit(cache=True)
@@ -204,9 +190,7 @@ class SumTree:
 
     def update(self, indices, priorities) -> None:
         indices, priorities = _as_update(indices, priorities)
-        _raise_for(
-            _set_leaves(self.tree, self.size, self.capacity, indices, priorities), self.capacity
-        )
+        _set_leaves(self.tree, self.size, self.capacity, indices, priorities)
 
     def find(self, values) -> np.ndarray:
         """For each v, the leaf i with prefix(i) <= v < prefix(i) + p_i (never a zero leaf)."""
@@ -227,7 +211,6 @@ class SumTree:
         return _sample_leaves(self.tree, self.size, rng.random(batch_size))
 
 
-FLOAT32_MAX = float(np.finfo(np.float32).max)  # keys hold priorities as float32
 NOT_STORED = -1  # the key of an index that holds no priority; real keys are positive
 INDEX_BITS = 0xFFFFFFFF  # a key's low 32 bits hold its index
 
@@ -285,12 +268,11 @@ def _change_keys(keys, in_log, snapshot, stale, n_stale, log, log_pos, n_log, in
     """Give each of `indices` the key of its new priority (of repeats, the last one).
 
     Changes stale[:n_stale], log[:n_log] and log_pos[:n_log] in place, which must have room for
-    indices.size more entries. Returns what _first_problem finds (and then changes nothing), the
-    new lengths, and how many of the indices were not stored before.
+    indices.size more entries. Returns the new lengths and how many of the indices were not
+    stored before. Checks every value first (`_check_update`), so a rejected update changes
+    nothing.
     """
-    problem = _first_problem(indices, priorities, keys.size, FLOAT32_MAX)
-    if problem:
-        return problem, n_stale, n_log, 0
+    _check_update(indices, priorities, keys.size, True)
     writes = _last_writes(indices)
     indices = indices[writes]
     priorities = priorities[writes].astype(np.float32)  # the precision the keys hold
@@ -319,7 +301,7 @@ def _change_keys(keys, in_log, snapshot, stale, n_stale, log, log_pos, n_log, in
     # Either way the new key joins the log, with the number of snapshot entries below it.
     arriving = np.sort(new_keys)
     _merge_into(log, log_pos, kept, arriving, np.searchsorted(snapshot, arriving))
-    return problem, n_stale + n_made, kept + arriving.size, n_new
+    return n_stale + n_made, kept + arriving.size, n_new
 
 
 @numba.njit(cache=True)
@@ -431,11 +413,10 @@ class RankedPriorities:
             self.stale, self.log, self.log_pos = (
                 np.resize(a, room) for a in (self.stale, self.log, self.log_pos)
             )
-        problem, self.n_stale, self.n_log, n_new = _change_keys(
+        self.n_stale, self.n_log, n_new = _change_keys(
             self.keys, self.in_log, self.snapshot, self.stale, self.n_stale, self.log,
             self.log_pos, self.n_log, indices, priorities,
         )  # fmt: skip
-        _raise_for(problem, self.capacity, FLOAT32_MAX)
         self.count += n_new
         if self.n_log > self.rebuild_every:
             self._rebuild()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from sumtree import RankedPriorities
+from sumtree import INDEX_BITS, NOT_STORED, RankedPriorities, _sample_ranked, _select
 from reference import assert_frequencies, item, last_write_wins, slice_probabilities
 
 P_THRESHOLD = 1e-3
@@ -263,6 +263,189 @@ def test_interleaved_with_batches_of_very_different_sizes():
 
 
 # ----------------------------------------------------------------------------
+# the incremental path: _select and _sample_ranked, read straight from the internal arrays
+# ----------------------------------------------------------------------------
+# ranks() and probabilities() sort all keys afresh; sample() does not. It answers each rank from
+# the snapshot, its stale positions and the log, merged at query time (_select). These tests ask
+# _select for every position and compare with a full sort of the reference, after every update,
+# with rebuilds after every update (1), every few (2, 3, 7) and never (10**9: one long log).
+
+REBUILD_SCHEDULES = [1, 2, 3, 7, 10**9]
+
+
+def in_use(ranked):
+    """stale, log and log_pos as far as they are in use, as _sample_ranked slices them."""
+    n_stale, n_log = ranked.n_stale, ranked.n_log
+    return ranked.stale[:n_stale], ranked.log[:n_log], ranked.log_pos[:n_log]
+
+
+def select(ranked, positions):
+    stale, log, log_pos = in_use(ranked)
+    return _select(ranked.snapshot, stale, log, log_pos, np.asarray(positions, dtype=np.int64))
+
+
+def assert_incremental_state(ranked, ref):
+    """_select at every position 0..count-1 is the order of a full sort (float32 priority
+    descending, index ascending), and the snapshot, stale positions and log that it merges are
+    what they should be."""
+    order = ref.order()
+    assert len(ranked) == ref.n
+    positions = np.arange(ref.n)
+    np.testing.assert_array_equal(select(ranked, positions), order)
+    # each position is answered on its own, in any order, not by a sweep along the batch
+    np.testing.assert_array_equal(select(ranked, positions[::-1]), order[::-1])
+    stale, log, log_pos = in_use(ranked)
+    snapshot = ranked.snapshot
+    for name, keys in (("snapshot", snapshot), ("stale", stale), ("log", log)):
+        assert np.all(np.diff(keys) > 0), f"{name} must be strictly increasing"
+    np.testing.assert_array_equal(log_pos, np.searchsorted(snapshot, log))
+    # the current keys are exactly the snapshot's current entries plus the log
+    current = np.sort(np.concatenate([np.delete(snapshot, stale), log]))
+    np.testing.assert_array_equal(current, np.sort(ranked.keys[ref.stored]))
+    assert np.all(ranked.keys[~ref.stored] == NOT_STORED)
+    # the log holds the indices changed since the rebuild; their snapshot entries are stale
+    changed = np.sort(log & INDEX_BITS)
+    np.testing.assert_array_equal(np.flatnonzero(ranked.in_log), changed)
+    np.testing.assert_array_equal(
+        np.sort(snapshot[stale] & INDEX_BITS), np.intersect1d(changed, snapshot & INDEX_BITS)
+    )
+    assert ranked.n_log <= ranked.rebuild_every, "the log must be merged once it grows past that"
+
+
+def apply(ranked, ref, indices, priorities):
+    ranked.update(indices, priorities)
+    ref.update(indices, priorities)
+    assert_incremental_state(ranked, ref)
+
+
+@PROPERTY_SETTINGS
+@given(update_sequences(), st.sampled_from(REBUILD_SCHEDULES + [None]))
+def test_property_select_at_every_position_matches_a_full_sort(case, rebuild_every):
+    capacity, batches = case
+    ranked = RankedPriorities(capacity, 0.7, rebuild_every=rebuild_every)
+    ref = Reference(capacity, 0.7)
+    for batch in batches:
+        indices, priorities = zip(*batch)
+        apply(ranked, ref, list(indices), list(priorities))
+
+
+@pytest.mark.parametrize("rebuild_every", REBUILD_SCHEDULES + [200, None])
+def test_select_at_every_position_over_long_random_sequences(rebuild_every):
+    capacity = 3000
+    rng = np.random.default_rng(20)
+    ranked = RankedPriorities(capacity, 0.7, rebuild_every=rebuild_every)
+    ref = Reference(capacity, 0.7)
+    for _ in range(40):
+        n = int(rng.choice([1, 5, 32, 300]))
+        indices = rng.integers(0, capacity, n)
+        apply(ranked, ref, indices, random_priorities(rng, n))
+
+
+HAND_MADE = {
+    "repeated indices in one update": [
+        ([3, 3, 1, 3, 0, 1], [2.0, 5.0, 5.0, 1.0, 0.0, 2.0]),
+        ([1, 1, 1], [7.0, 0.0, 3.0]),
+        ([0, 3, 0, 3, 2], [4.0, 4.0, 1.0, 6.0, 6.0]),
+    ],
+    "ties": [
+        ([4, 2, 6, 0], [1.0, 1.0, 1.0, 1.0]),
+        ([5, 1], [1.0, 1.0 + 1e-10]),  # equal in float32
+        ([2, 6], [2.0, 2.0]),  # two ties leave the tied group for a new one
+        ([0, 4, 6], [2.0, 1.0, 1.0]),
+    ],
+    "one index again and again": [([0, 1, 2, 3, 4], [5.0, 4.0, 3.0, 2.0, 1.0])]
+    + [([2], [p]) for p in (9.0, 0.0, 3.0, 3.0, 4.0, 2.0, 5.0, 1.0, 1.0, 6.0, 0.0, 3.5)],
+    "new indices one at a time": [([i], [float(i % 3)]) for i in (6, 0, 3, 7, 1, 5, 2, 4)],
+    "zero priorities": [
+        ([0, 1, 2], [0.0, 0.0, 0.0]),
+        ([1], [0.5]),
+        ([3, 1], [0.0, 0.0]),
+        ([2, 0], [1e-30, 0.0]),
+        ([0, 1, 2, 3], [0.0, 0.0, 0.0, 0.0]),
+    ],
+}
+
+
+@pytest.mark.parametrize("rebuild_every", REBUILD_SCHEDULES)
+@pytest.mark.parametrize("case", HAND_MADE)
+def test_select_at_every_position_hand_made(case, rebuild_every):
+    ranked, ref = RankedPriorities(8, 0.7, rebuild_every), Reference(8, 0.7)
+    for indices, priorities in HAND_MADE[case]:
+        apply(ranked, ref, indices, priorities)
+
+
+@pytest.mark.parametrize("rebuild_every", [1, 2, 3, 7])
+def test_rebuild_exactly_when_the_log_grows_past_rebuild_every(rebuild_every):
+    ranked, ref = RankedPriorities(50, 0.7, rebuild_every), Reference(50, 0.7)
+    # one new index per update: a log of rebuild_every entries waits, one more is merged
+    for i in range(3 * (rebuild_every + 1)):
+        apply(ranked, ref, [i], [float(i % 4)])
+        assert ranked.n_log == (i + 1) % (rebuild_every + 1)
+    # changes to an index already in the log replace its entry: the log does not grow
+    apply(ranked, ref, list(range(rebuild_every)), [0.5] * rebuild_every)
+    assert ranked.n_log == rebuild_every and ranked.n_stale == rebuild_every
+    apply(ranked, ref, [0, 0], [3.0, 0.25])
+    assert ranked.n_log == rebuild_every
+    apply(ranked, ref, [rebuild_every], [9.0])  # one entry more: merged into the snapshot
+    assert ranked.n_log == ranked.n_stale == 0 and ranked.snapshot.size == ref.n
+    # a single update that passes rebuild_every at once is merged at once
+    apply(ranked, ref, np.arange(20, 21 + rebuild_every), np.linspace(0, 1, rebuild_every + 1))
+    assert ranked.n_log == 0
+
+
+def sample_ranked(ranked, uniforms):
+    return _sample_ranked(
+        ranked.cumulative, ranked.count, ranked.alpha, ranked.snapshot, ranked.stale,
+        ranked.n_stale, ranked.log, ranked.log_pos, ranked.n_log, np.asarray(uniforms),
+    )  # fmt: skip
+
+
+def rank_weights(ref):
+    """Unnormalised weight of rank 1..n and the edges of their intervals on [0, Z]."""
+    weights = np.arange(1, ref.n + 1, dtype=np.float64) ** -ref.alpha
+    return weights, np.concatenate([[0.0], np.cumsum(weights)])
+
+
+@pytest.mark.parametrize("rebuild_every", REBUILD_SCHEDULES)
+def test_sample_ranked_draws_the_index_at_the_drawn_rank(rebuild_every):
+    # one draw (B = 1) at the middle of each rank's interval, far from rounding at its edges
+    rng = np.random.default_rng(21)
+    ranked, ref = RankedPriorities(60, 0.7, rebuild_every), Reference(60, 0.7)
+    for _ in range(15):
+        indices = rng.integers(0, 60, 8)
+        apply(ranked, ref, indices, random_priorities(rng, 8))
+        weights, edges = rank_weights(ref)
+        order = ref.order()
+        for position in range(ref.n):
+            middle = 0.5 * (edges[position] + edges[position + 1])
+            drawn, probability = sample_ranked(ranked, [middle / edges[-1]])
+            assert drawn.tolist() == [order[position]]
+            np.testing.assert_allclose(probability, weights[position] / edges[-1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("rebuild_every", REBUILD_SCHEDULES)
+def test_sample_probabilities_are_the_rank_formula_at_the_true_rank(rebuild_every):
+    # sample() against the stratified draws worked out from the reference: draw j at
+    # (j + u_j) / B of Z falls in the interval of one rank, and that rank's index is drawn with
+    # probability rank^-alpha / Z
+    rng = np.random.default_rng(22)
+    ranked, ref = RankedPriorities(500, 0.6, rebuild_every), Reference(500, 0.6)
+    for step in range(30):
+        indices = rng.integers(0, 500, 40)
+        apply(ranked, ref, indices, random_priorities(rng, 40))
+        weights, edges = rank_weights(ref)
+        batch_size, seed = int(rng.integers(1, 700)), int(rng.integers(2**32))
+        drawn, probabilities = ranked.sample(batch_size, np.random.default_rng(seed))
+        uniforms = np.random.default_rng(seed).random(batch_size)
+        values = (np.arange(batch_size) + uniforms) * edges[-1] / batch_size
+        expected = np.minimum(np.searchsorted(edges, values, side="right") - 1, ref.n - 1)
+        clear = np.min(np.abs(values[:, None] - edges[None, :]), axis=1) > 1e-12 * edges[-1]
+        np.testing.assert_array_equal(drawn[clear], ref.order()[expected[clear]])
+        true_ranks = ref.ranks()[drawn]
+        np.testing.assert_allclose(probabilities, weights[true_ranks - 1] / edges[-1], rtol=1e-12)
+
+
+# ----------------------------------------------------------------------------
 # sampling frequencies
 # ----------------------------------------------------------------------------
 
@@ -449,3 +632,87 @@ def test_sample_on_empty_structure_rejected():
     np.testing.assert_array_equal(ranked.ranks(), np.zeros(4, dtype=np.int64))
     with pytest.raises(ValueError):
         ranked.sample(1, np.random.default_rng(0))
+
+
+ERROR_MESSAGES = [
+    ([4, CAPACITY], [1.0, 1.0], IndexError, r"^indices must lie in \[0, 6\)$"),
+    ([4, -1], [-1.0, 1.0], IndexError, r"^indices must lie in \[0, 6\)$"),  # indices come first
+    ([0, 4], [1.0, -1.0], ValueError, "^priorities must be finite and non-negative$"),
+    ([0, 4], [1.0, 1e39], ValueError, r"^priorities must be at most 3\.40282e\+38$"),
+    # whichever bad priority comes first
+    ([0, 4], [-1.0, 1e39], ValueError, "^priorities must be finite and non-negative$"),
+    ([0, 4], [1e39, np.nan], ValueError, r"^priorities must be at most 3\.40282e\+38$"),
+    (np.array([0.0]), [1.0], TypeError, "^indices must be integers, got dtype float64$"),
+    ([0, 1], [1.0], ValueError, r"^indices and priorities must be 1-D of the same length"),
+]
+
+
+@pytest.mark.parametrize("indices, priorities, error, message", ERROR_MESSAGES)
+def test_rejected_update_says_why(indices, priorities, error, message):
+    ranked, ref = build(CAPACITY, 0.5, [0, 1, 2, 3], [3.0, 1.0, 2.0, 0.5])
+    with pytest.raises(error, match=message):
+        ranked.update(indices, priorities)
+    assert_incremental_state(ranked, ref)
+
+
+def test_largest_float32_is_accepted():
+    largest = float(np.finfo(np.float32).max)
+    ranked, ref = build(CAPACITY, 0.5, [0, 1, 2], [1.0, largest, 0.0])
+    assert item(ranked[1]) == largest and ranked.ranks()[1] == 1
+    assert_incremental_state(ranked, ref)
+
+
+def test_negative_zero_is_a_zero_priority():
+    # -0.0 passes the check (it is not below 0) and must rank as 0.0 does: ties by index
+    ranked, ref = build(6, 0.5, [4, 1, 2], [-0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(ranked.ranks(), [0, 2, 1, 0, 3, 0])
+    assert item(ranked[4]) == 0.0
+    assert_incremental_state(ranked, ref)
+
+
+def test_sample_ranked_at_rank_boundaries_takes_the_next_rank():
+    # alpha = 0: every rank weighs 1, so Z = n and the boundaries k / n * Z = k are exact.
+    # Rank k + 1 (position k) covers [k, k + 1): a draw exactly at k is position k, not k - 1.
+    ranked, ref = build(8, 0.0, np.arange(5), [3.0, 1.0, 4.0, 1.0, 5.0])
+    order = ref.order()
+    for position in range(5):
+        drawn, probability = sample_ranked(ranked, [position / 5])
+        assert drawn.tolist() == [order[position]] and probability.tolist() == [0.2]
+
+
+def test_sample_ranked_draw_rounded_up_to_the_total_takes_the_last_rank():
+    # (j + u) * (Z / B) can round up to Z for u just below 1; u = 1 stands in for that draw
+    ranked, ref = build(8, 0.7, np.arange(6), [3.0, 1.0, 4.0, 1.0, 5.0, 9.0])
+    weights, edges = rank_weights(ref)
+    for batch_size in (1, 3):
+        uniforms = np.ones(batch_size)
+        drawn, probabilities = sample_ranked(ranked, uniforms)
+        assert drawn[-1] == ref.order()[-1]
+        np.testing.assert_allclose(probabilities[-1], weights[-1] / edges[-1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("extra", [-1, 0, 1, 2, 200])
+def test_log_arrays_grow_to_hold_any_update(extra):
+    # the log and stale arrays start with room for rebuild_every + 64 entries; an update needing
+    # one slot more than there is must grow them first
+    capacity, rebuild_every = 2000, 100
+    ranked = RankedPriorities(capacity, 0.7, rebuild_every=rebuild_every)
+    ref = Reference(capacity, 0.7)
+    rng = np.random.default_rng(23)
+    for start in range(0, 1010, 101):  # a snapshot of 1010, rebuilt after each update
+        apply(ranked, ref, np.arange(start, start + 101), random_priorities(rng, 101))
+    room = ranked.log.size
+    assert room == rebuild_every + 64
+    apply(ranked, ref, np.arange(50), random_priorities(rng, 50))  # 50 in the log, all stale
+    n = room - 50 + extra
+    indices = rng.permutation(capacity)[:n]  # old and new indices
+    apply(ranked, ref, indices, random_priorities(rng, n))
+    assert (ranked.log.size > room) == (extra > 0)
+
+
+def test_empty_update_changes_nothing():
+    ranked, ref = build(CAPACITY, 0.5, [0, 1, 2, 3], [3.0, 1.0, 2.0, 0.5])
+    ranked.update([], [])
+    ranked.update(np.array([], dtype=np.int64), np.array([]))
+    assert_matches_reference(ranked, ref)
+    assert_incremental_state(ranked, ref)

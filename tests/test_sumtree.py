@@ -480,3 +480,35 @@ def test_all_zero_tree_rejects_find_and_sample():
             tree.find(np.array([0.0]))
         with pytest.raises(ValueError):
             tree.sample(4, rng)
+
+
+ERROR_MESSAGES = [
+    ([0, CAPACITY], [1.0, 1.0], IndexError, r"^indices must lie in \[0, 6\)$"),
+    ([0, 9], [-1.0, 1.0], IndexError, r"^indices must lie in \[0, 6\)$"),  # indices come first
+    ([0, 1], [1.0, -1.0], ValueError, "^priorities must be finite and non-negative$"),
+    ([0, 1], [np.inf, 1.0], ValueError, "^priorities must be finite and non-negative$"),
+    (np.array([0.0]), [1.0], TypeError, "^indices must be integers, got dtype float64$"),
+    ([0, 1], [1.0], ValueError, r"^indices and priorities must be 1-D of the same length"),
+]
+
+
+@pytest.mark.parametrize("indices, priorities, error, message", ERROR_MESSAGES)
+def test_rejected_update_says_why(indices, priorities, error, message):
+    tree = filled_tree(np.array([3.0, 0.0, 1.0, 2.0, 0.0, 4.0]))
+    with pytest.raises(error, match=message):
+        tree.update(indices, priorities)
+
+
+def test_priorities_beyond_float32_are_accepted():
+    # unlike RankedPriorities, whose keys hold float32, the tree holds any finite float64
+    tree = filled_tree(np.array([1.0, 0.0]))
+    tree.update([1], [1e300])
+    assert tree.total == 1e300 + 1.0 and item(tree[1]) == 1e300
+
+
+def test_empty_update_changes_nothing():
+    tree = filled_tree(np.array([3.0, 0.0, 1.0, 2.0, 0.0, 4.0]))
+    heap_before = tree.tree.copy()
+    tree.update([], [])
+    tree.update(np.array([], dtype=np.int64), np.array([]))
+    np.testing.assert_array_equal(tree.tree, heap_before)
