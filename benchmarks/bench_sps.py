@@ -2,7 +2,7 @@
 
     python benchmarks/bench_sps.py            # about 15 minutes on 2 cores
     python benchmarks/bench_sps.py --quick    # one round, shorter runs
-    python benchmarks/bench_sps.py --baseline HEAD~1   # also uniform as it was at a revision
+    python benchmarks/bench_sps.py --baseline HEAD~1   # also the scripts as at a revision
 
 Three measurements, all in this one run, so that their ratios share the machine's state:
 
@@ -19,9 +19,9 @@ Three measurements, all in this one run, so that their ratios share the machine'
    batch, update its priorities. Its cost above uniform's, added to uniform's measured time per
    step, gives the projected PER / uniform ratio at a full buffer.
 
-With --baseline REV, ddpg_uniform.py as it was at git revision REV runs in every round too, in
-the same rotation, so that a change's cost to uniform's SPS is measured in the same run as the
-change (the ratio now / REV, median of the rounds' ratios).
+With --baseline REV, the three scripts (and sumtree.py) as they were at git revision REV run in
+every round too, in the same rotation, so that a change's cost is measured in the same run as the
+change: each script's SPS now / at REV, and PER / uniform at REV, medians of the rounds' ratios.
 """
 
 import argparse
@@ -158,13 +158,20 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one round of shorter runs")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of every run")
-    parser.add_argument("--baseline", metavar="REV", help="also run ddpg_uniform.py as at REV")
+    parser.add_argument("--baseline", metavar="REV", help="also run the scripts as at REV")
+    parser.add_argument("--rounds", type=int, help="rounds of every configuration (default 5)")
+    parser.add_argument(
+        "--only",
+        choices=["defaults", "large"],
+        help="one configuration only: the defaults, or buffer 1e6 / batch 256",
+    )
     args = parser.parse_args()
     scripts = list(SCRIPTS)
     if args.baseline:
-        at_revision(args.baseline, ["ddpg_uniform.py"])
-        scripts.append(f"ddpg_uniform@{args.baseline}")
+        at_revision(args.baseline, [f"{script}.py" for script in SCRIPTS] + ["sumtree.py"])
+        scripts += [f"{script}@{args.baseline}" for script in SCRIPTS]
     rounds, steps = (1, 1500) if args.quick else (5, 3000)
+    rounds = args.rounds or rounds
     configs = {
         "defaults (buffer 1e4, batch 32)": ([], 10_000, 32),
         "buffer 1e6, batch 256": (
@@ -173,6 +180,8 @@ def main():
             256,
         ),
     }
+    if args.only:
+        configs = dict([list(configs.items())[0 if args.only == "defaults" else 1]])
     learning_starts = 640
     print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
     for name, (flags, buffer_size, batch_size) in configs.items():
@@ -212,13 +221,16 @@ def main():
                 f" {projected:.3f} projected at a full buffer; bar >= {BARS[name]}: {verdict}"
             )
         if args.baseline:
-            old = f"ddpg_uniform@{args.baseline}"
-            rounds_sps = " ".join(f"{value:.1f}" for value in sps[old])
-            print(f"  {old}: {median[old]:.1f} SPS   {rounds_sps}")
-            print(
-                f"  ddpg_uniform now / at {args.baseline}: {1 / ratio[old]:.3f}"
-                " (median of the rounds' ratios)"
-            )
+            print(f"  at {args.baseline}:")
+            old_uniform = sps[f"ddpg_uniform@{args.baseline}"]
+            for script in SCRIPTS:
+                old = sps[f"{script}@{args.baseline}"]
+                now = statistics.median(n / o for n, o in zip(sps[script], old))
+                per = statistics.median(o / u for o, u in zip(old, old_uniform))
+                print(
+                    f"  {script:<24}{statistics.median(old):8.1f} SPS, now / then {now:.3f},"
+                    f" PER / uniform then {per:.3f}   " + " ".join(f"{v:.1f}" for v in old)
+                )
         two = statistics.median(
             run_script("ddpg_uniform", flags, learning_starts, steps, threads=2)
             for _ in range(rounds)

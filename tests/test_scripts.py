@@ -526,7 +526,7 @@ def parses(script, flags):
         return False
 
 
-@pytest.mark.parametrize("eps", [1e-6, 1e-2, 1.0])
+@pytest.mark.parametrize("eps", [1e-300, 1e-6, 1e-2, 1.0])
 @pytest.mark.parametrize("buffer_size", [100, 10_000, 1_000_000])
 def test_proportional_alpha_bound_is_where_float64_priorities_stop(eps, buffer_size, capsys):
     """The largest alpha: (float32 max + eps)^alpha * buffer_size <= float64 max, and
