@@ -248,7 +248,10 @@ def redo_step(before, after, kind, record):
 
     # PER: the new priorities (of repeated slots, the last write), the running maximum, and the
     # priority this step's transition entered with.
-    abs_td = td_error.detach().abs().numpy().astype(np.float64)
+    # The priorities come from the script's own TD errors, checked above to within rounding: a
+    # TD error near 0 is the difference of two values near Q, so its relative rounding error is
+    # large, and the formulas below are pinned exactly.
+    abs_td = after["td_error"].abs().numpy().astype(np.float64)
     if kind != "uniform":
         eps = args.eps if kind == "proportional" else 0.0
         last = {int(i): p for i, p in zip(indices, abs_td + eps)}
@@ -278,8 +281,15 @@ def redone(run):
     record = {key: [] for key in ("steps", "indices", "weights", "beta", "max_priority")}
     record |= {key: [] for key in ("qf_loss", "actor_loss", "q_value", "abs_td")}
     record |= {"terminal": 0, "truncated": 0}
-    for before, after in zip(snapshots[:-1], snapshots[1:]):
-        redo_step(before, after, kind, record)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the script ran (--threads 1): the same order of float sums
+    torch.set_flush_denormal(True)  # as the script ran
+    try:
+        for before, after in zip(snapshots[:-1], snapshots[1:]):
+            redo_step(before, after, kind, record)
+    finally:
+        torch.set_num_threads(threads)
+        torch.set_flush_denormal(False)
     return record
 
 
