@@ -62,19 +62,28 @@ class SteppingBar:
         pass
 
 
-def run_stepwise(script_path, argv, cwd):
-    """Run script_path as `python script_path *argv` in cwd; return (snapshots, final globals)."""
+def run_in_process(script_path, argv, cwd, bar=None):
+    """Run script_path as `python script_path *argv` in cwd, in this process; return the globals
+    it ends with. With `bar`, that class stands in for tqdm. Restores the process-wide torch state
+    the script sets."""
     script_path = str(Path(script_path).resolve())
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(cwd)
         mp.setattr(sys, "argv", [script_path, *argv])
-        mp.setattr(tqdm, "tqdm", SteppingBar)
+        mp.setenv("OMP_NUM_THREADS", "1")
+        if bar is not None:
+            mp.setattr(tqdm, "tqdm", bar)
         mp.syspath_prepend(str(Path(script_path).parent))
         threads = torch.get_num_threads()
         try:
-            result = runpy.run_path(script_path, run_name="__main__")
-        finally:  # the script sets process-wide torch state; later tests need the defaults
+            return runpy.run_path(script_path, run_name="__main__")
+        finally:  # later tests need torch's defaults
             torch.set_num_threads(threads)
             torch.use_deterministic_algorithms(False)
             torch.set_flush_denormal(False)
+
+
+def run_stepwise(script_path, argv, cwd):
+    """run_in_process with a snapshot before every step; returns (snapshots, final globals)."""
+    result = run_in_process(script_path, argv, cwd, bar=SteppingBar)
     return SteppingBar.last.snapshots, result

@@ -333,7 +333,7 @@ def cell(row, key):
 def test_progress_rows_are_the_means_of_each_episodes_updates(run, redone):
     kind, snapshots = run["variant"], run["snapshots"]
     rows = read_csv(Path(run["run_dir"]) / "progress.csv")
-    expected_rows, written_at, counts_at = [], np.zeros(20, dtype=np.int64), {}
+    expected_rows, written_at = [], np.zeros(20, dtype=np.int64)
     update_of = {s: k for k, s in enumerate(redone["steps"])}
     episode_updates, episode_rewards = [], []
     for before, after in zip(snapshots[:-1], snapshots[1:]):
@@ -373,7 +373,7 @@ def test_progress_rows_are_the_means_of_each_episodes_updates(run, redone):
 
 
 def test_replay_counts_file_is_the_histogram_of_replays(run, redone):
-    snapshots, counts, replays, evicted = run["snapshots"], np.zeros(20, dtype=np.int64), {}, Counter()
+    snapshots, counts, evicted = run["snapshots"], np.zeros(20, dtype=np.int64), Counter()
     update_of = {s: k for k, s in enumerate(redone["steps"])}
     for before in snapshots[:-1]:
         step, slot = before["step"], before["rb"].pos

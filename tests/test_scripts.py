@@ -19,7 +19,6 @@ import json
 import math
 import os
 import re
-import runpy
 import subprocess
 import sys
 import time
@@ -34,6 +33,7 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # for tiny_env
 import tiny_env  # noqa: E402  (registers TinyChain-v0)
+from stepper import run_in_process  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 UNIFORM = "ddpg_uniform"
@@ -751,18 +751,7 @@ TINY_ARGS = [
 def tiny_run(request, tmp_path_factory):
     """Run a script in-process on TinyChain-v0; returns the globals it ends with."""
     cwd = tmp_path_factory.mktemp(f"tiny-{request.param}")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.chdir(cwd)
-        mp.setattr(sys, "argv", [str(script_path(request.param)), *TINY_ARGS])
-        mp.setenv("OMP_NUM_THREADS", "1")
-        threads = torch.get_num_threads()
-        try:
-            result = runpy.run_path(str(script_path(request.param)), run_name="__main__")
-        finally:  # the script sets process-wide torch state; later tests need the defaults
-            torch.set_num_threads(threads)
-            torch.use_deterministic_algorithms(False)
-            torch.set_flush_denormal(False)
-    return result
+    return run_in_process(script_path(request.param), TINY_ARGS, cwd)
 
 
 def stored_transitions(rb):
