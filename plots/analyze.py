@@ -6,8 +6,10 @@ Writes into --out:
 
 - results.md: per task and variant, each with a 95% confidence interval, the final return, the
   area under the evaluation curve, the stability, the steps and episodes needed to reach the
-  task's threshold (THRESHOLDS), the probability that each PER variant beats uniform, and what
-  each variant replayed (the replay diagnostics of progress.csv);
+  task's threshold (THRESHOLDS), the probability that each PER variant beats uniform (and is
+  steadier), the paper's own measures (its Table 1's maximum average return; PER's episodes to
+  the threshold over uniform's), and what each variant replayed (the replay diagnostics of
+  progress.csv); a warning first if a task's variants ran with different flags;
 - learning_curves.png: evaluation return against environment steps and against training
   episodes, one column per task (figures.py);
 - replay_diagnostics.png: for one task (--diagnostics-env), replayed age, replayed |TD error|,
@@ -19,6 +21,7 @@ what each number means. Bad input prints one line on stderr and exits with code 
 """
 
 import argparse
+import json
 import os
 import shlex
 import sys
@@ -27,7 +30,7 @@ import numpy as np
 
 import figures
 from estimators import average_probability_of_improvement, pooled_iqm, stratified_bootstrap_ci
-from run_folders import episodes_finished, find_run_dirs, pool_runs
+from run_folders import POOL_IGNORES, episodes_finished, find_run_dirs, pool_runs
 
 VARIANTS = {
     "ddpg_uniform": "uniform",
@@ -197,19 +200,29 @@ def improvement_cell(per_tasks, uniform_tasks, reps, seed):
     return f"{point:.2f} [{low:.2f}, {high:.2f}]"
 
 
+# The columns of the improvement table: (record key, sign, heading). The sign makes "higher is
+# better" hold for each: a smaller drop below the best is a steadier run.
+IMPROVEMENT_COLUMNS = [
+    ("final", 1, "P(PER > uniform), final return"),
+    ("auc", 1, "P(PER > uniform), AUC"),
+    ("drop", -1, "P(PER steadier), drop below best"),
+]
+
+
 def improvement_table(records, reps, seed):
-    """P(PER > uniform) per task and over all tasks, on the final return and on the AUC."""
+    """P(PER > uniform) per task and over all tasks, on the final return, on the AUC and on the
+    stability (a PER run with a smaller drop below its best counts as better)."""
     lines = [
-        "| task | PER variant | P(PER > uniform), final return | P(PER > uniform), AUC |",
-        "|---|---|---:|---:|",
+        "| task | PER variant | " + " | ".join(h for _, _, h in IMPROVEMENT_COLUMNS) + " |",
+        "|---|---" + "|---:" * len(IMPROVEMENT_COLUMNS) + "|",
     ]
     for script in [s for s in VARIANTS if s != BASELINE]:
         tasks = [t for t in sorted(records) if script in records[t] and BASELINE in records[t]]
         for label, chosen in [(t, [t]) for t in tasks] + [("all tasks", tasks)] * (len(tasks) > 1):
             cells = [label, VARIANTS[script]]
-            for key in ["final", "auc"]:
-                per = [np.array([r[key] for r in records[t][script]]) for t in chosen]
-                uniform = [np.array([r[key] for r in records[t][BASELINE]]) for t in chosen]
+            for key, sign, _ in IMPROVEMENT_COLUMNS:
+                per = [sign * np.array([r[key] for r in records[t][script]]) for t in chosen]
+                uniform = [sign * np.array([r[key] for r in records[t][BASELINE]]) for t in chosen]
                 cells.append(improvement_cell(per, uniform, reps, seed))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) if len(lines) > 2 else "No task has both uniform and a PER variant."
@@ -239,6 +252,88 @@ def diagnostics_table(records, reps, seed):
     return "\n".join(lines)
 
 
+def mean_curve(runs):
+    """(evaluation steps, mean return across seeds at each, mean episodes finished by each) over
+    the evaluations that every run has."""
+    steps, returns = figures.step_curves(runs)
+    episodes = np.mean([episodes_finished(run, steps) for run in runs], axis=0)
+    return steps, returns.mean(axis=0), episodes
+
+
+def iqm_ratio(per, uniform, axis=0):
+    """IQM of PER's values over IQM of uniform's (one task each: the estimator's task lists)."""
+    return pooled_iqm(per, axis=axis) / pooled_iqm(uniform, axis=axis)
+
+
+def paper_measures_table(pools, records, reps, seed):
+    """The paper's own measures, per task and variant: the maximum over the evaluations of the
+    return averaged across seeds, where it was (steps, mean episodes), as in its Table 1; the
+    episodes each run had trained for at the end; and PER's episodes to the threshold as a
+    fraction of uniform's (claim 1: about one half)."""
+    lines = [
+        "| task | variant | max average return | at step | at episode (mean) "
+        "| episodes in the run | episodes to threshold, / uniform's |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for env_id, runs_by_script in pools.items():
+        for script, runs in runs_by_script.items():
+            steps, returns, episodes = mean_curve(runs)
+            best = int(np.argmax(returns))
+            trained = [float(len(run.progress["global_step"])) for run in runs]
+            ratio = "n/a"
+            rows = records[env_id][script]
+            baseline = records[env_id].get(BASELINE)
+            if script != BASELINE and baseline and "episodes" in rows[0]:
+                per = [np.array([r["episodes"] for r in rows])]
+                uniform = [np.array([r["episodes"] for r in baseline])]
+                point, low, high = stratified_bootstrap_ci(
+                    iqm_ratio, per, uniform, reps=reps, seed=seed
+                )
+                ratio = f"{point:.2f} [{low:.2f}, {high:.2f}]"
+            cells = [
+                env_id,
+                VARIANTS.get(script, script),
+                f"{returns[best]:,.0f}",
+                f"{steps[best]:,.0f}",
+                f"{episodes[best]:,.0f}",
+                cell(summarize(trained, reps, seed)),
+                ratio,
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def flag_differences(pools):
+    """Per task, the flags whose values differ between its variants, among those that every
+    variant's config.json has (the PER variants have flags of their own, such as alpha):
+    {env_id: {flag: {script: value}}}, the tasks without differences left out."""
+    found = {}
+    for env_id, runs_by_script in pools.items():
+        configs = {script: runs[0].config for script, runs in runs_by_script.items()}
+        shared = set.intersection(*(set(c) for c in configs.values())) - POOL_IGNORES
+        differing = {
+            flag: {script: config[flag] for script, config in configs.items()}
+            for flag in sorted(shared)
+            if len({json.dumps(config[flag]) for config in configs.values()}) > 1
+        }
+        if differing:
+            found[env_id] = differing
+    return found
+
+
+def flag_warnings(pools):
+    """One line per task whose variants ran with different flags: their comparison is not like
+    for like."""
+    return [
+        f"{env_id}: the variants ran with different flags: "
+        + "; ".join(
+            f"{flag} " + ", ".join(f"{VARIANTS.get(s, s)}={v!r}" for s, v in values.items())
+            for flag, values in differing.items()
+        )
+        for env_id, differing in flag_differences(pools).items()
+    ]
+
+
 def threshold_table():
     """THRESHOLDS as markdown."""
     lines = ["| task | threshold | why |", "|---|---:|---|"]
@@ -265,9 +360,11 @@ def results_markdown(pools, refused, command, reps, seed):
     """The whole of results.md."""
     records = records_by_task(pools)
     tasks = [task_table(e, pools[e], records[e], reps, seed) for e in pools]
+    warnings = [f"**Not like for like.** {line}" for line in flag_warnings(pools)]
     return "\n\n".join(
         [
             "# Results",
+            *warnings,
             f"Made by `{command}`. Each cell: the interquartile mean (IQM) across seeds, then its "
             f"95% stratified-bootstrap confidence interval ({reps} resamples of the seeds). Final "
             f"return: mean of a run's last {FINAL_EVALS} evaluations. AUC: its mean evaluation "
@@ -283,6 +380,16 @@ def results_markdown(pools, refused, command, reps, seed):
             "95% bootstrap CI (seeds resampled per variant and per task). 'all tasks' averages "
             "the tasks, each counting the same.",
             improvement_table(records, reps, seed),
+            "## The paper's measures",
+            "Max average return: the largest, over the evaluations, of the return averaged "
+            "(mean) across seeds, as in the paper's Table 1; where it was, in environment steps "
+            "and in training episodes (the seeds' mean). Episodes in the run: how many training "
+            "episodes each run finished in its budget (IQM [95% CI]). Episodes to threshold, / "
+            "uniform's: the IQM of the PER variant's episodes to the task's threshold divided by "
+            "uniform's, with its 95% bootstrap CI (the paper's claim 1 is about 0.5; where some "
+            "run never reaches the threshold it counts as all its episodes, so the ratio is then "
+            "a bound, not an estimate).",
+            paper_measures_table(pools, records, reps, seed),
             "## What each variant replayed",
             "Per run, the mean over the episodes of the second half of training of each episode's "
             "mean over its updates; then IQM across seeds [95% CI]. Age: environment steps since "
@@ -330,6 +437,8 @@ def main(argv=None):
     pools = in_order(pools)
     for path, reason in refused:
         print(f"skip {path}: {reason}", file=sys.stderr)
+    for line in flag_warnings(pools):
+        print(f"warning: {line}", file=sys.stderr)
     if not pools:
         fail(f"all {len(refused)} run folders were refused (reasons above)")
     diagnostics_env = args.diagnostics_env or figures.first_with_diagnostics(pools)
@@ -340,8 +449,9 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     command = shlex.join(["python", "plots/analyze.py", *argv])
     results = os.path.join(args.out, "results.md")
-    with open(results, "w") as f:
+    with open(results + ".part", "w") as f:  # renamed when whole: never a half-written table
         f.write(results_markdown(pools, refused, command, args.reps, args.seed) + "\n")
+    os.replace(results + ".part", results)
     print(f"wrote {results}")
     thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}
     curves = os.path.join(args.out, "learning_curves.png")

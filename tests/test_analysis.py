@@ -216,12 +216,70 @@ def test_results_table_on_known_runs(sweep):
         "20 [20, 20]",
         "3/3",
     ]
-    improvement = table_row(markdown, "## Probability", ENV)
-    assert improvement[2:] == ["1.00 [1.00, 1.00]", "1.00 [1.00, 1.00]"]
+    improvement = table_row(markdown, "## Probability", ENV)  # proportional, listed first
+    assert improvement[1:] == [
+        "PER, proportional",
+        "1.00 [1.00, 1.00]",
+        "1.00 [1.00, 1.00]",
+        "0.00 [0.00, 0.00]",  # its drop of 100 is worse than uniform's 0 in every pair
+    ]
+    rank_improvement = table_row(markdown, "## Probability", f"{ENV} | PER, rank-based")
+    assert rank_improvement[4] == "0.50 [0.50, 0.50]"  # no drops on either side: all ties
     replayed = table_row(markdown, "## What each", f"{ENV} | PER, rank-based")
     assert replayed[2:5] == ["200 [100, 300]", "0.500 [0.500, 0.500]", "20.000 [20.000, 20.000]"]
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[4] == "n/a"
     assert "| InvertedPendulum-v5 | 900 |" in markdown
+
+
+def test_paper_measures_on_known_runs(sweep):
+    make_run(sweep, "ddpg_uniform", 4, [0.0, 250.0, 800.0, 50.0, 0.0])  # mean: 350 at 3000
+    pools, refused = pool_runs([sweep])
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    heading = "## The paper's measures"
+    # Max average return: the mean across seeds (not the IQM), its first maximum, 10 episodes
+    # finished per 1000 steps; episodes in the run: 50 of 100 steps; the ratio of IQMs of the
+    # episodes to 900: PER's 20 or 10 over uniform's 50 (no uniform seed reaches 900).
+    assert table_row(markdown, heading, f"{ENV} | uniform")[2:] == [
+        "350",
+        "3,000",
+        "30",
+        "50 [50, 50]",
+        "n/a",
+    ]
+    proportional = table_row(markdown, heading, f"{ENV} | PER, proportional")
+    assert proportional[2:] == ["1,000", "2,000", "20", "50 [50, 50]", "0.40 [0.40, 0.40]"]
+    rank = table_row(markdown, heading, f"{ENV} | PER, rank-based")
+    assert rank[2:] == ["1,000", "1,000", "10", "50 [50, 50]", "0.20 [0.20, 0.20]"]
+
+
+def test_episode_ratio_interval_resamples_both_variants(tmp_path):
+    root = str(tmp_path)
+    for seed, returns in [(1, [0.0, 1000.0, 1000.0, 1000.0, 1000.0]), (2, [1000.0] * 5)]:
+        make_run(root, "ddpg_per_rank", seed, returns)  # 20 and 10 episodes to 900
+        make_run(root, "ddpg_uniform", seed, [0.0] * (2 + seed) + [1000.0] * (3 - seed))
+    pools, _ = pool_runs([root])  # uniform: 40 and 50 episodes
+    markdown = analyze.results_markdown(analyze.in_order(pools), [], "cmd", 2000, 0)
+    ratio = table_row(markdown, "## The paper's measures", f"{ENV} | PER, rank-based")[-1]
+    # 15 / 45 at the point; a resample's ratio lies between 10 / 50 and 20 / 40.
+    assert ratio.startswith("0.33 [") and ratio != "0.33 [0.33, 0.33]"
+    low, high = map(float, ratio[6:-1].split(", "))
+    assert 0.2 <= low < 1 / 3 < high <= 0.5
+
+
+def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
+    assert analyze.flag_warnings(analyze.in_order(pool_runs([sweep])[0])) == []
+    root = str(tmp_path / "mixed")
+    for seed in (1, 2):
+        make_run(root, "ddpg_uniform", seed, [1.0] * 5, gamma=0.99)
+        make_run(root, "ddpg_per_rank", seed, [1.0] * 5, gamma=0.9, alpha=0.7)
+    pools, refused = pool_runs([root])
+    warning = f"{ENV}: the variants ran with different flags: gamma uniform=0.99, "
+    warning += "PER, rank-based=0.9"
+    assert analyze.flag_warnings(analyze.in_order(pools)) == [warning]  # alpha: PER's own
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    assert f"**Not like for like.** {warning}" in markdown
+    result = analyze_command(root, "--out", str(tmp_path / "out"))
+    assert result.returncode == 0 and result.stderr.splitlines() == [f"warning: {warning}"]
 
 
 # ---------------------------------------------------------------- pooling rules
