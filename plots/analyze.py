@@ -341,15 +341,31 @@ def threshold_table():
     return "\n".join(lines)
 
 
+def run_hours(run):
+    """The run's wall-clock hours up to its last episode: the scripts log sps as the steps so far
+    (global_step + 1) over the seconds since the start."""
+    if "sps" not in run.progress:
+        return np.nan
+    steps, sps = run.progress["global_step"][-1], run.progress["sps"][-1]
+    return (steps + 1) / sps / 3600
+
+
 def runs_used(pools, refused):
-    """Which runs went into the numbers, and which were refused and why."""
-    lines = ["| task | variant | seeds | script_blob |", "|---|---|---|---|"]
+    """Which runs went into the numbers, what they cost, and which were refused and why."""
+    lines = ["| task | variant | seeds | script_blob | hours |", "|---|---|---|---|---:|"]
+    total = 0.0
     for env_id in pools:
         for script in pools[env_id]:
             runs = pools[env_id][script]
             seeds = ", ".join(str(r.seed) for r in runs)
             blob = runs[0].blob[:12] if runs[0].blob else "none (no provenance)"
-            lines.append(f"| {env_id} | {VARIANTS.get(script, script)} | {seeds} | {blob} |")
+            hours = sum(run_hours(run) for run in runs)
+            total += np.nan_to_num(hours)
+            hours_cell = f"{hours:.2f}" if np.isfinite(hours) else "n/a (no sps logged)"
+            cells = [env_id, VARIANTS.get(script, script), seeds, blob, hours_cell]
+            lines.append("| " + " | ".join(cells) + " |")
+    runs = sum(len(runs) for scripts in pools.values() for runs in scripts.values())
+    lines += ["", f"{runs} runs, {total:.2f} core-hours in all (one core a run, wall clock)."]
     if refused:
         lines += ["", "Refused:", ""]
         lines += [f"- `{os.path.basename(path)}`: {reason}" for path, reason in refused]
@@ -399,6 +415,10 @@ def results_markdown(pools, refused, command, reps, seed):
             "## Thresholds",
             threshold_table(),
             "## Runs",
+            "Hours: the wall-clock time of the runs, one torch thread each, summed over the "
+            "seeds; a run's is its steps over the steps per second it logged (progress.csv's "
+            "`sps`), so it counts evaluations and includes any slowdown from sharing the "
+            "machine.",
             runs_used(pools, refused),
         ]
     )

@@ -63,10 +63,13 @@ def episodes_finished(run, steps):
 
 
 def find_run_dirs(folders):
-    """Every folder below `folders` (or one of them) named like a run and holding config.json."""
+    """Every folder below `folders` (or one of them) named like a run and holding config.json,
+    except below folders whose names start with "_": the sweep keeps the runs it has not
+    finished in `_running/`."""
     found = []
     for folder in folders:
-        for root, _, files in os.walk(folder):
+        for root, dirs, files in os.walk(folder):
+            dirs[:] = [name for name in dirs if not name.startswith("_")]
             if "config.json" in files and len(os.path.basename(root).split("__")) == 4:
                 found.append(root)
     return sorted(found)

@@ -139,6 +139,7 @@ def make_run(root, script, seed, returns, *, blob="b1", dirty=False, provenance=
     write_csv(os.path.join(path, "eval.csv"), {"global_step": steps, "eval_return_mean": returns})
     episodes = list(range(EPISODE, total + 1, EPISODE))
     progress = {"global_step": episodes, "episodic_return": [1.0] * len(episodes)}
+    progress["sps"] = [(step + 1) / (step * 3600 / total) for step in episodes]  # 1 h at the end
     progress["replay_age"] = [None] + [100.0 * seed] * (len(episodes) - 1)  # first: no update
     progress["replay_abs_td"] = [None] + [0.5] * (len(episodes) - 1)
     if script != "ddpg_uniform":
@@ -229,6 +230,8 @@ def test_results_table_on_known_runs(sweep):
     assert replayed[2:5] == ["200 [100, 300]", "0.500 [0.500, 0.500]", "20.000 [20.000, 20.000]"]
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[4] == "n/a"
     assert "| InvertedPendulum-v5 | 900 |" in markdown
+    assert f"| {ENV} | uniform | 1, 2, 3 | b1 | 3.00 |" in markdown  # an hour a run
+    assert "9 runs, 9.00 core-hours in all" in markdown
 
 
 def test_paper_measures_on_known_runs(sweep):
@@ -312,6 +315,12 @@ def test_pooling_keeps_the_largest_group_of_one_blob_and_one_set_of_flags(sweep)
     assert "flags differ: batch_size=64" in refused[os.path.basename(other_flags)]
     pools, _ = pool_runs([sweep])
     assert [run.seed for run in pools[ENV]["ddpg_per_rank"]] == [1, 2, 3]
+
+
+def test_runs_in_progress_below_an_underscore_folder_are_not_read(sweep):
+    make_run(os.path.join(sweep, "_running", "x"), "ddpg_uniform", 4, [1.0] * 2)  # unfinished
+    assert refusals(sweep) == {}
+    assert [run.seed for run in pool_runs([sweep])[0][ENV]["ddpg_uniform"]] == [1, 2, 3]
 
 
 def test_pooling_breaks_a_tie_by_the_newest_run_and_keeps_one_run_a_seed(tmp_path):
