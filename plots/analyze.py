@@ -110,12 +110,17 @@ def mean_drop(run):
     return float(np.mean(np.maximum.accumulate(returns) - returns))
 
 
+def episodes_trained(run):
+    """How many training episodes the run finished (progress.csv has a row per episode)."""
+    return float(len(run.progress["global_step"]))
+
+
 def first_reach(run, threshold):
     """(steps, episodes, reached): when the evaluation return first reached `threshold`. A run
     that never reaches it counts as its whole budget: total_timesteps and all its episodes."""
     hits = np.flatnonzero(run.evals["eval_return_mean"] >= threshold)
     if len(hits) == 0:
-        return float(run.config["total_timesteps"]), float(len(run.progress["global_step"])), False
+        return float(run.config["total_timesteps"]), episodes_trained(run), False
     step = run.evals["global_step"][hits[0]]
     return float(step), float(episodes_finished(run, step)), True
 
@@ -194,10 +199,10 @@ def task_table(env_id, runs_by_script, records, reps, seed):
 def improvement_cell(per_tasks, uniform_tasks, reps, seed):
     """'P [low, high]': PER's probability of improvement over uniform, averaged over the given
     tasks, with its 95% CI (seeds resampled per task and per variant independently)."""
-    point, low, high = stratified_bootstrap_ci(
+    interval = stratified_bootstrap_ci(
         average_probability_of_improvement, per_tasks, uniform_tasks, reps=reps, seed=seed
     )
-    return f"{point:.2f} [{low:.2f}, {high:.2f}]"
+    return cell(interval, digits=2)
 
 
 # The columns of the improvement table: (record key, sign, heading). The sign makes "higher is
@@ -279,17 +284,15 @@ def paper_measures_table(pools, records, reps, seed):
         for script, runs in runs_by_script.items():
             steps, returns, episodes = mean_curve(runs)
             best = int(np.argmax(returns))
-            trained = [float(len(run.progress["global_step"])) for run in runs]
+            trained = [episodes_trained(run) for run in runs]
             ratio = "n/a"
             rows = records[env_id][script]
             baseline = records[env_id].get(BASELINE)
             if script != BASELINE and baseline and "episodes" in rows[0]:
                 per = [np.array([r["episodes"] for r in rows])]
                 uniform = [np.array([r["episodes"] for r in baseline])]
-                point, low, high = stratified_bootstrap_ci(
-                    iqm_ratio, per, uniform, reps=reps, seed=seed
-                )
-                ratio = f"{point:.2f} [{low:.2f}, {high:.2f}]"
+                interval = stratified_bootstrap_ci(iqm_ratio, per, uniform, reps=reps, seed=seed)
+                ratio = cell(interval, digits=2)
             cells = [
                 env_id,
                 VARIANTS.get(script, script),
@@ -344,8 +347,6 @@ def threshold_table():
 def run_hours(run):
     """The run's wall-clock hours up to its last episode: the scripts log sps as the steps so far
     (global_step + 1) over the seconds since the start."""
-    if "sps" not in run.progress:
-        return np.nan
     steps, sps = run.progress["global_step"][-1], run.progress["sps"][-1]
     return (steps + 1) / sps / 3600
 
@@ -360,9 +361,8 @@ def runs_used(pools, refused):
             seeds = ", ".join(str(r.seed) for r in runs)
             blob = runs[0].blob[:12] if runs[0].blob else "none (no provenance)"
             hours = sum(run_hours(run) for run in runs)
-            total += np.nan_to_num(hours)
-            hours_cell = f"{hours:.2f}" if np.isfinite(hours) else "n/a (no sps logged)"
-            cells = [env_id, VARIANTS.get(script, script), seeds, blob, hours_cell]
+            total += hours
+            cells = [env_id, VARIANTS.get(script, script), seeds, blob, f"{hours:.2f}"]
             lines.append("| " + " | ".join(cells) + " |")
     runs = sum(len(runs) for scripts in pools.values() for runs in scripts.values())
     lines += ["", f"{runs} runs, {total:.2f} core-hours in all (one core a run, wall clock)."]

@@ -102,7 +102,7 @@ def load_run(path):
         raise RunError(f"unreadable ({type(error).__name__}: {error})") from None
     for name, columns, needed in [
         ("eval.csv", evals, ["global_step", "eval_return_mean"]),
-        ("progress.csv", progress, ["global_step"]),
+        ("progress.csv", progress, ["global_step", "sps"]),
     ]:
         if any(column not in columns for column in needed):
             raise RunError(f"{name} lacks one of the columns {', '.join(needed)}")

@@ -298,8 +298,14 @@ def test_pooling_refuses_dirty_incomplete_and_unprovenanced_runs(sweep):
     dirty = make_run(sweep, "ddpg_uniform", 4, [1.0] * 5, dirty=True)
     short = make_run(sweep, "ddpg_uniform", 5, [1.0] * 4)  # stops at 4000 of 5000
     bare = make_run(sweep, "ddpg_uniform", 6, [1.0] * 5, provenance=False)
+    no_sps = make_run(sweep, "ddpg_uniform", 7, [1.0] * 5)
+    write_csv(os.path.join(no_sps, "progress.csv"), {"global_step": [100], "episodic_return": [1]})
     refused = refusals(sweep)
-    assert set(refused) == {os.path.basename(p) for p in (dirty, short, bare)}
+    assert set(refused) == {os.path.basename(p) for p in (dirty, short, bare, no_sps)}
+    assert (
+        "progress.csv lacks one of the columns global_step, sps"
+        in refused[os.path.basename(no_sps)]
+    )
     assert "script_dirty" in refused[os.path.basename(dirty)]
     assert "incomplete" in refused[os.path.basename(short)]
     assert "no provenance" in refused[os.path.basename(bare)]
