@@ -21,6 +21,8 @@ and the flags) and moves the run folder into DIR, with the log inside. So DIR ho
 only. A sweep started again skips the runs it finds finished in DIR and starts every other run from
 scratch, after removing what earlier attempts at it left in DIR and in DIR/_running/. A failed run
 is reported at once and the sweep goes on; the exit code is 1 if any run failed, 2 on bad input.
+With --hours H, a run starts only if the speed of the finished runs in DIR says it will end
+within H hours: a run cut short starts again from scratch, so its time would be lost.
 """
 
 import argparse
@@ -173,6 +175,8 @@ def parse_args(argv):
     add("--workers", type=int, default=os.cpu_count(), metavar="N",
         help="runs at a time (default: the number of cores)")
     add("--commit", action="store_true", help="git-commit each finished run's json and csv files")
+    add("--hours", type=float, metavar="H",
+        help="start only the runs expected to end within H hours, by the finished runs' speed")
     add("--print-commands", action="store_true", help="print one command per run, run nothing")
     add("--submitit", action="store_true", help="submit the runs as a job array through submitit")
     add("--cluster", choices=["slurm", "local"], default="slurm",
@@ -191,6 +195,10 @@ def parse_args(argv):
         bad_input("give --env-ids, --seeds and --total-timesteps, or --preset paper")
     if args.workers < 1 or args.timeout_min < 1:
         bad_input("--workers and --timeout-min must be >= 1")
+    if args.hours is not None and not args.hours > 0:  # not > 0: NaN too
+        bad_input("--hours must be > 0")
+    if args.hours is not None and (args.submitit or args.print_commands):
+        bad_input("--hours is for the runs made here, not with --submitit or --print-commands")
     if args.preset:
         return args, paper_runs()
     if args.total_timesteps < 1:
@@ -276,6 +284,29 @@ def attempts(out, run):
 def done_folder(out, run):
     """The finished run folder of this run in out, or None."""
     return next((folder for folder in attempts(out, run) if finished(folder)), None)
+
+
+def last_sps(folder):
+    """A run's steps per second from its start to its last episode (the scripts log it in
+    progress.csv, evaluations included), or None."""
+    try:
+        with open(folder / "progress.csv") as f:
+            rows = list(csv.DictReader(f))
+        return float(rows[-1]["sps"])
+    except (OSError, IndexError, KeyError, ValueError):
+        return None
+
+
+def expected_seconds(run, out):
+    """How long the run will take, at the speed of the slowest finished run in out of the same
+    env id (of any env id if there is none); None with no finished run to go by."""
+    speeds = {}  # env id: the steps per second of its finished runs
+    for folder in out.iterdir() if out.is_dir() else []:
+        config = read_config(folder)
+        if config and "provenance" in config and finished(folder) and (sps := last_sps(folder)):
+            speeds.setdefault(config["env_id"], []).append(sps)
+    pool = speeds.get(run.env_id) or [sps for env in speeds.values() for sps in env]
+    return run.total_timesteps / min(pool) if pool else None
 
 
 # ------------------------------------------------------------------------------ git
@@ -382,13 +413,23 @@ def run_one(run, out, commit):
 # -------------------------------------------------------------------- many runs
 
 
-def run_local(runs, out, workers, commit, report):
-    """Run the runs here, `workers` at a time, reporting each result as it comes."""
-    queue, running = list(runs), []
+def run_local(runs, out, workers, commit, report, deadline=None, note=print):
+    """Run the runs here, `workers` at a time, reporting each result as it comes. With a
+    deadline (a time.time()), a run expected to end after it is not started: the runs not
+    started are returned."""
+    queue, running, later = list(runs), [], []
     try:
         while queue or running:
             while queue and len(running) < workers:
-                running.append(start(queue.pop(0), out))
+                run = queue.pop(0)
+                seconds = expected_seconds(run, out) if deadline else None
+                left = deadline - time.time() if deadline else None
+                if seconds and seconds > left:  # no estimate (seconds None): the run starts
+                    note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
+                         f"{max(left, 0) / 60:.0f} min left")  # fmt: skip
+                    later.append(run)
+                else:
+                    running.append(start(run, out))
             time.sleep(0.2)
             for launch in [launch for launch in running if launch.proc.poll() is not None]:
                 running.remove(launch)
@@ -396,6 +437,7 @@ def run_local(runs, out, workers, commit, report):
     finally:
         for launch in running:  # interrupted: leave no run going on without its runner
             launch.proc.terminate()
+    return later
 
 
 def run_submitit(runs, args, report):
@@ -455,13 +497,19 @@ def sweep(runs, args):
         bar.write(line, file=sys.stderr)
         bar.update(1)
 
+    later = []
     if args.submitit:
         run_submitit(pending, args, report)
     else:
-        run_local(pending, args.out, args.workers, args.commit, report)
+        deadline = time.time() + args.hours * 3600 if args.hours else None
+        later = run_local(pending, args.out, args.workers, args.commit, report, deadline,
+                          note=lambda line: bar.write(line, file=sys.stderr))  # fmt: skip
     bar.close()
     failed = [result for result in results if result.error]
     print(f"{len(results) - len(failed)} runs finished, {len(failed)} failed")
+    if later:
+        print(f"{len(later)} runs not started: they would end after --hours {args.hours:g}; "
+              "run the same command again to do them")  # fmt: skip
     for result in failed:
         print(f"  failed: {result.run.name}: {result.error}")
         print(f"    command: {result.command}\n    log: {result.log}")

@@ -130,6 +130,61 @@ def test_same_run_boolean_flags():
     assert sweep.same_run(fake_config(off.args), off)
 
 
+def finished_run(out, name, env_id, sps, total=200, provenance=True, last=None):
+    """A run folder in out whose progress.csv ends at the given steps per second."""
+    folder = out / name
+    folder.mkdir(parents=True)
+    config = {"env_id": env_id, "total_timesteps": total}
+    config |= {"provenance": {}} if provenance else {}
+    (folder / "config.json").write_text(json.dumps(config))
+    (folder / "eval.csv").write_text(f"global_step\n{total if last is None else last}\n")
+    (folder / "progress.csv").write_text(f"global_step,sps\n10,{sps * 3}\n{total - 5},{sps}\n")
+
+
+def test_expected_seconds_from_the_slowest_finished_run_of_the_task(tmp_path):
+    out = tmp_path / "out"
+    hopper = sweep.Run("ddpg_uniform", "Hopper-v5", 1, 3000, ())
+    assert sweep.expected_seconds(hopper, out) is None  # no folder at all
+    finished_run(out, "a", "Pendulum-v1", sps=20)
+    finished_run(out, "b", "Pendulum-v1", sps=10)  # the slowest
+    finished_run(out, "c", "Hopper-v5", sps=1, provenance=False)  # not a sweep's finished run
+    finished_run(out, "d", "Hopper-v5", sps=1, last=100)  # cut short
+    (out / sweep.RUNNING).mkdir()
+    assert sweep.expected_seconds(hopper, out) == 300  # no Hopper run: the slowest of any task
+    finished_run(out, "e", "Hopper-v5", sps=100)
+    finished_run(out, "f", "Hopper-v5", sps=50)
+    assert sweep.expected_seconds(hopper, out) == 60  # 3000 steps at Hopper's slowest, 50
+    pendulum = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 500, ())
+    assert sweep.expected_seconds(pendulum, out) == 50
+
+
+def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch, tmp_path):
+    runs = [sweep.Run("ddpg_uniform", env, 1, 100, ()) for env in ["Long", "Short", "New", "Mid"]]
+    seconds = {"Long": 3600, "Short": 60, "New": None, "Mid": 2000}
+    started, notes = [], []
+
+    class Done:  # a launch whose process has ended
+        def __init__(self, run):
+            self.run, self.proc = run, self
+
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(sweep, "expected_seconds", lambda run, out: seconds[run.env_id])
+    monkeypatch.setattr(sweep, "start", lambda run, out: started.append(run.env_id) or Done(run))
+    monkeypatch.setattr(sweep, "finish", lambda launch, commit: launch.run)
+    reported = []
+    deadline = sweep.time.time() + 1800
+    later = sweep.run_local(runs, tmp_path, 2, False, reported.append, deadline, notes.append)
+    assert started == ["Short", "New"]  # New: no finished run to estimate it by, so it starts
+    assert [run.env_id for run in later] == ["Long", "Mid"]
+    assert [run.env_id for run in reported] == ["Short", "New"]
+    assert len(notes) == 2 and notes[0].startswith("not started: Long__ddpg_uniform__1: about 60 min, 3")  # fmt: skip
+    started.clear()
+    assert sweep.run_local(runs, tmp_path, 2, False, reported.append) == []  # no deadline
+    assert started == ["Long", "Short", "New", "Mid"]
+
+
 # ---------------------------------------------------------- commands and bad input
 
 
@@ -162,6 +217,9 @@ BAD_INPUT = {
     "not a flag": ONE + ["--total-timesteps", "100", "--", "foo"],
     "preset and grid": ["--preset", "paper", "--seeds", "1"],
     "preset and flags": ["--preset", "paper", "--", "--eval-every", "10"],
+    "hours 0": ONE + ["--total-timesteps", "100", "--hours", "0"],
+    "hours nan": ONE + ["--total-timesteps", "100", "--hours", "nan"],
+    "hours with submitit": ONE + ["--total-timesteps", "100", "--hours", "1", "--submitit"],
 }
 
 
@@ -318,6 +376,16 @@ def resumed(sweeps):
     before = (seed1 / "eval.csv").read_text()
     proc = run_sweep(repo, out, *GRID, "--seeds", "1-2", "--", *TINY)
     return proc, out, before, seed1, short, other, killed
+
+
+def test_hours_leaves_the_runs_that_would_end_too_late(sweeps, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(sweeps["repo"] / "sweep" / "runs", out)  # seed 1 done, at its logged speed
+    proc = run_sweep(REPO, out, *GRID, "--seeds", "1-2", "--hours", "0.0001", "--", *TINY)
+    assert proc.returncode == 0, proc.stderr
+    assert "not started: Pendulum-v1__ddpg_uniform__2: about " in proc.stderr
+    assert "0 runs finished, 0 failed\n1 runs not started: they would end after --hours 0.0001" in proc.stdout  # fmt: skip
+    assert len(run_folders(out)) == 1 and not list(out.glob(f"{sweep.RUNNING}/Pendulum-v1*"))
 
 
 def test_resume_skips_the_done_and_reruns_the_rest(resumed):
