@@ -422,11 +422,11 @@ def run_local(runs, out, workers, commit, report, deadline=None, note=print):
         while queue or running:
             while queue and len(running) < workers:
                 run = queue.pop(0)
-                seconds = expected_seconds(run, out) if deadline else None
-                left = deadline - time.time() if deadline else None
-                if seconds and seconds > left:  # no estimate (seconds None): the run starts
+                seconds = expected_seconds(run, out) if deadline else None  # None: it starts
+                if seconds and time.time() + seconds > deadline:
+                    left = max(deadline - time.time(), 0)
                     note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
-                         f"{max(left, 0) / 60:.0f} min left")  # fmt: skip
+                         f"{left / 60:.0f} min left")  # fmt: skip
                     later.append(run)
                 else:
                     running.append(start(run, out))
