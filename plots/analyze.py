@@ -64,6 +64,7 @@ THRESHOLDS = {
         "of published DDPG returns at 1M steps (8577, 10374)",
     ),
 }
+MIN_SEEDS = 5  # default of --min-seeds: the fewest seeds a task of the paper grid gets
 FINAL_EVALS = 3  # the final return is the mean of a run's last 3 evaluations
 # progress.csv columns summarised per run over the second half of training: (column, heading).
 DIAGNOSTICS = [
@@ -214,17 +215,32 @@ IMPROVEMENT_COLUMNS = [
 ]
 
 
-def improvement_table(records, reps, seed):
+def fewest_seeds(task_records, script):
+    """The smaller of the seed counts of `script` and of uniform on one task."""
+    return min(len(task_records[script]), len(task_records[BASELINE]))
+
+
+def improvement_table(records, reps, seed, min_seeds):
     """P(PER > uniform) per task and over all tasks, on the final return, on the AUC and on the
-    stability (a PER run with a smaller drop below its best counts as better)."""
+    stability (a PER run with a smaller drop below its best counts as better). A task joins the
+    'all tasks' row only when both variants have at least `min_seeds` seeds: the tasks count
+    the same there, so one task of a single seed would swing the average by itself."""
     lines = [
-        "| task | PER variant | " + " | ".join(h for _, _, h in IMPROVEMENT_COLUMNS) + " |",
-        "|---|---" + "|---:" * len(IMPROVEMENT_COLUMNS) + "|",
+        "| task | PER variant | seeds (PER, uniform) | "
+        + " | ".join(h for _, _, h in IMPROVEMENT_COLUMNS)
+        + " |",
+        "|---|---|---:" + "|---:" * len(IMPROVEMENT_COLUMNS) + "|",
     ]
     for script in [s for s in VARIANTS if s != BASELINE]:
         tasks = [t for t in sorted(records) if script in records[t] and BASELINE in records[t]]
-        for label, chosen in [(t, [t]) for t in tasks] + [("all tasks", tasks)] * (len(tasks) > 1):
-            cells = [label, VARIANTS[script]]
+        pooled = [t for t in tasks if fewest_seeds(records[t], script) >= min_seeds]
+        every = (
+            "all tasks" if pooled == tasks else f"all {len(pooled)} tasks with {min_seeds}+ seeds"
+        )
+        rows = [(t, [t]) for t in tasks] + [(every, pooled)] * (len(pooled) > 1)
+        for label, chosen in rows:
+            counts = [sum(len(records[t][s]) for t in chosen) for s in (script, BASELINE)]
+            cells = [label, VARIANTS[script], f"{counts[0]}, {counts[1]}"]
             for key, sign, _ in IMPROVEMENT_COLUMNS:
                 per = [sign * np.array([r[key] for r in records[t][script]]) for t in chosen]
                 uniform = [sign * np.array([r[key] for r in records[t][BASELINE]]) for t in chosen]
@@ -372,7 +388,7 @@ def runs_used(pools, refused):
     return "\n".join(lines)
 
 
-def results_markdown(pools, refused, command, reps, seed):
+def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
     """The whole of results.md."""
     records = records_by_task(pools)
     tasks = [task_table(e, pools[e], records[e], reps, seed) for e in pools]
@@ -394,8 +410,10 @@ def results_markdown(pools, refused, command, reps, seed):
             "P(X > Y): the chance that a run of the PER variant scores higher than a run of "
             "uniform (Mann-Whitney U / (n m), ties count one half; 0.5 = no difference), with its "
             "95% bootstrap CI (seeds resampled per variant and per task). 'all tasks' averages "
-            "the tasks, each counting the same.",
-            improvement_table(records, reps, seed),
+            f"the tasks, each counting the same, over the tasks where both variants have at "
+            f"least {min_seeds} seeds (`--min-seeds`); the seeds column counts the runs behind "
+            "each row.",
+            improvement_table(records, reps, seed, min_seeds),
             "## The paper's measures",
             "Max average return: the largest, over the evaluations, of the return averaged "
             "(mean) across seeds, as in the paper's Table 1; where it was, in environment steps "
@@ -437,6 +455,12 @@ def parse_args(argv):
         action="store_true",
         help="use runs whose config.json has no provenance (runs older than the sweep runner)",
     )
+    parser.add_argument(
+        "--min-seeds",
+        type=int,
+        default=MIN_SEEDS,
+        help="fewest seeds of each variant for a task to count in the 'all tasks' rows",
+    )
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
     return parser.parse_args(argv)
@@ -451,6 +475,8 @@ def main(argv=None):
         fail(f"no such folder: {missing[0]}")
     if args.reps < 1:
         fail(f"--reps must be at least 1, got {args.reps}")
+    if args.min_seeds < 1:
+        fail(f"--min-seeds must be at least 1, got {args.min_seeds}")
     if not find_run_dirs(args.folders):
         fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
     pools, refused = pool_runs(args.folders, args.allow_no_provenance)
@@ -470,7 +496,9 @@ def main(argv=None):
     command = shlex.join(["python", "plots/analyze.py", *argv])
     results = os.path.join(args.out, "results.md")
     with open(results + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(results_markdown(pools, refused, command, args.reps, args.seed) + "\n")
+        f.write(
+            results_markdown(pools, refused, command, args.reps, args.seed, args.min_seeds) + "\n"
+        )
     os.replace(results + ".part", results)
     print(f"wrote {results}")
     thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}

@@ -123,13 +123,15 @@ def write_csv(path, columns):
             writer.writerow(["" if value is None else value for value in row])
 
 
-def make_run(root, script, seed, returns, *, blob="b1", dirty=False, provenance=True, **flags):
-    """A finished run of ENV: constant diagnostics, 100-step episodes, evaluation `returns`."""
+def make_run(
+    root, script, seed, returns, *, env_id=ENV, blob="b1", dirty=False, provenance=True, **flags
+):
+    """A finished run of env_id: constant diagnostics, 100-step episodes, evaluation `returns`."""
     total = flags.pop("total_timesteps", TOTAL)
     unix_time = flags.pop("unix_time", 1000 + seed)
-    path = os.path.join(root, f"{ENV}__{script}__{seed}__{unix_time}")
+    path = os.path.join(root, f"{env_id}__{script}__{seed}__{unix_time}")
     os.makedirs(path)
-    config = {"env_id": ENV, "seed": seed, "total_timesteps": total, "eval_every": EVAL_EVERY}
+    config = {"env_id": env_id, "seed": seed, "total_timesteps": total, "eval_every": EVAL_EVERY}
     config.update(runs_dir=root, threads=1, **flags)
     if provenance:
         config["provenance"] = {"git_commit": "c0", "script_blob": blob, "script_dirty": dirty}
@@ -220,18 +222,49 @@ def test_results_table_on_known_runs(sweep):
     improvement = table_row(markdown, "## Probability", ENV)  # proportional, listed first
     assert improvement[1:] == [
         "PER, proportional",
+        "3, 3",
         "1.00 [1.00, 1.00]",
         "1.00 [1.00, 1.00]",
         "0.00 [0.00, 0.00]",  # its drop of 100 is worse than uniform's 0 in every pair
     ]
     rank_improvement = table_row(markdown, "## Probability", f"{ENV} | PER, rank-based")
-    assert rank_improvement[4] == "0.50 [0.50, 0.50]"  # no drops on either side: all ties
+    assert rank_improvement[5] == "0.50 [0.50, 0.50]"  # no drops on either side: all ties
     replayed = table_row(markdown, "## What each", f"{ENV} | PER, rank-based")
     assert replayed[2:5] == ["200 [100, 300]", "0.500 [0.500, 0.500]", "20.000 [20.000, 20.000]"]
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[4] == "n/a"
     assert "| InvertedPendulum-v5 | 900 |" in markdown
     assert f"| {ENV} | uniform | 1, 2, 3 | b1 | 3.00 |" in markdown  # an hour a run
     assert "9 runs, 9.00 core-hours in all" in markdown
+
+
+def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
+    # Two tasks of 3 and 4 seeds where PER wins on the final return in every pair and in none,
+    # and one where uniform has a single seed (PER 3) and PER wins: P = 0.5 over the first
+    # two, 2/3 over all three (each task counts the same, whatever its seeds).
+    root = str(tmp_path)
+    tasks = {
+        "InvertedPendulum-v5": (3, 3, 1.0),
+        "Hopper-v5": (4, 4, -1.0),
+        "Walker2d-v5": (3, 1, 1.0),
+    }
+    for env_id, (per_seeds, uniform_seeds, sign) in tasks.items():
+        for seed in range(1, uniform_seeds + 1):
+            make_run(root, "ddpg_uniform", seed, [100.0 * seed] * 5, env_id=env_id)
+        for seed in range(1, per_seeds + 1):
+            per = [100.0 * seed + sign * 1000.0] * 5
+            make_run(root, "ddpg_per_proportional", seed, per, env_id=env_id)
+    pools, refused = pool_runs([root])
+    heading = "## Probability"
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 3)
+    assert "| all tasks |" not in markdown
+    row = table_row(markdown, heading, "all 2 tasks with 3+ seeds")
+    assert row[1:4] == ["PER, proportional", "7, 7", "0.50 [0.50, 0.50]"]
+    assert table_row(markdown, heading, "Walker2d-v5")[2:4] == ["3, 1", "1.00 [1.00, 1.00]"]
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 1)
+    assert table_row(markdown, heading, "all tasks")[2:4] == ["10, 8", "0.67 [0.67, 0.67]"]
+    # With only one task left to average (Hopper) there is no row over tasks at all.
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 4)
+    assert "| all " not in markdown
 
 
 def test_paper_measures_on_known_runs(sweep):
@@ -365,7 +398,9 @@ def test_command_writes_the_table_and_figures_and_names_refused_runs(sweep, tmp_
     assert "| PER, rank-based | 3 | 1,000 [1,000, 1,000] |" in (out / "results.md").read_text()
 
 
-@pytest.mark.parametrize("case", ["missing folder", "no runs", "all refused", "bad env"])
+@pytest.mark.parametrize(
+    "case", ["missing folder", "no runs", "all refused", "bad env", "min seeds 0"]
+)
 def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
     root = str(tmp_path / "runs")
     os.makedirs(root)
@@ -377,6 +412,9 @@ def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
     if case == "bad env":
         make_run(root, "ddpg_uniform", 1, [1.0] * 5)
         args += ["--diagnostics-env", "Nope-v0"]
+    if case == "min seeds 0":
+        make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+        args += ["--min-seeds", "0"]
     result = analyze_command(*args, "--out", str(tmp_path / "out"))
     lines = result.stderr.splitlines()
     assert result.returncode == 2
