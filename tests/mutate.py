@@ -24,7 +24,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 ALL = ("ddpg_uniform.py", "ddpg_per_proportional.py", "ddpg_per_rank.py")
 PER = ("ddpg_per_proportional.py", "ddpg_per_rank.py")
-RANK, PROPORTIONAL, UNIFORM = ("ddpg_per_rank.py",), ("ddpg_per_proportional.py",), ("ddpg_uniform.py",)
+RANK, PROPORTIONAL, UNIFORM = (
+    ("ddpg_per_rank.py",),
+    ("ddpg_per_proportional.py",),
+    ("ddpg_uniform.py",),
+)
 
 # (files, old text, new text, what it breaks); old must occur once in each file.
 MUTANTS = [

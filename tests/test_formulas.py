@@ -127,7 +127,13 @@ def check_adam(name, before_params, grads, before_state, after_params, after_sta
         got = after_state["state"][i]
         assert int(got["step"]) == step, f"{name} parameter {i}: Adam step count"
         close(got["exp_avg"], m, f"{name} parameter {i}: Adam's first moment (the gradient)")
-        close(got["exp_avg_sq"], v, f"{name} parameter {i}: Adam's second moment", rtol=1e-4, atol=1e-10)
+        close(
+            got["exp_avg_sq"],
+            v,
+            f"{name} parameter {i}: Adam's second moment",
+            rtol=1e-4,
+            atol=1e-10,
+        )
         close(p, e, f"{name} parameter {i} after Adam's step", rtol=1e-5, atol=1e-7)
 
 
@@ -192,7 +198,9 @@ def redo_step(before, after, kind, record):
     # The batch: the buffer's own draw (its generator, after this step's transition is stored).
     rb_then = copy.deepcopy(before["rb"])
     rb_then.add(before["obs"], after["action"], after["reward"], after["next_obs"], after["terminated"])  # fmt: skip
-    beta = args.beta0 + (1 - args.beta0) * step / args.total_timesteps if kind != "uniform" else None
+    beta = (
+        args.beta0 + (1 - args.beta0) * step / args.total_timesteps if kind != "uniform" else None
+    )
     indices = rb_then.sample(args.batch_size, beta)[-1] if beta is not None else rb_then.sample(args.batch_size)[1]  # fmt: skip
     np.testing.assert_array_equal(after["indices"], indices, err_msg=f"step {step}: sampled slots")
     batch = after["batch"]
@@ -216,7 +224,9 @@ def redo_step(before, after, kind, record):
     with torch.no_grad():
         next_q = before["qf_target"](batch.next_observations, before["actor_target"](batch.next_observations))  # fmt: skip
         target = batch.rewards + args.gamma * (1.0 - batch.terminations) * next_q
-    close(after["target_q"], target, f"step {step}: critic target r + gamma (1 - d) Q'(s', mu'(s'))")
+    close(
+        after["target_q"], target, f"step {step}: critic target r + gamma (1 - d) Q'(s', mu'(s'))"
+    )
     qf = copy.deepcopy(before["qf"])
     td_error = target - qf(obs, actions)
     close(after["td_error"], td_error, f"step {step}: TD error")
@@ -259,7 +269,9 @@ def redo_step(before, after, kind, record):
             expected = p**args.alpha if kind == "proportional" else np.float32(p)
             close(rb.priorities[i], expected, f"step {step}: priority of slot {i}", rtol=1e-5, atol=0)  # fmt: skip
         expected_max = max(before["rb"].max_priority, *(abs_td + eps))
-        close(rb.max_priority, expected_max, f"step {step}: running max priority", rtol=1e-6, atol=0)
+        close(
+            rb.max_priority, expected_max, f"step {step}: running max priority", rtol=1e-6, atol=0
+        )
         if slot not in last:
             entered = before["rb"].max_priority
             entered = entered**args.alpha if kind == "proportional" else np.float32(entered)
@@ -425,4 +437,3 @@ def test_eval_rows_are_noise_free_returns_at_their_steps(run):
 def test_config_json_records_the_flags(run):
     config = json.loads((Path(run["run_dir"]) / "config.json").read_text())
     assert config["critic_l2"] == 0.05 and config["total_timesteps"] == 48
-
