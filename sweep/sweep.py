@@ -38,6 +38,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -424,9 +425,10 @@ def run_local(runs, out, workers, commit, report, deadline=None, note=print):
                 run = queue.pop(0)
                 seconds = expected_seconds(run, out) if deadline else None  # None: it starts
                 if seconds and time.time() + seconds > deadline:
-                    left = max(deadline - time.time(), 0)
-                    note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
-                         f"{left / 60:.0f} min left")  # fmt: skip
+                    if not later:  # the others that do not fit are counted in the summary
+                        left = max(deadline - time.time(), 0)
+                        note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
+                             f"{left / 60:.0f} min left; the summary counts any others")  # fmt: skip
                     later.append(run)
                 else:
                     running.append(start(run, out))
@@ -508,8 +510,10 @@ def sweep(runs, args):
     failed = [result for result in results if result.error]
     print(f"{len(results) - len(failed)} runs finished, {len(failed)} failed")
     if later:
-        print(f"{len(later)} runs not started: they would end after --hours {args.hours:g}; "
-              "run the same command again to do them")  # fmt: skip
+        tasks = Counter(run.env_id for run in later)
+        counts = ", ".join(f"{env_id} {n}" for env_id, n in tasks.items())
+        print(f"{len(later)} runs not started ({counts}): they would end after --hours "
+              f"{args.hours:g}; run the same command again to do them")  # fmt: skip
     for result in failed:
         print(f"  failed: {result.run.name}: {result.error}")
         print(f"    command: {result.command}\n    log: {result.log}")

@@ -179,7 +179,7 @@ def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch
     assert started == ["Short", "New"]  # New: no finished run to estimate it by, so it starts
     assert [run.env_id for run in later] == ["Long", "Mid"]
     assert [run.env_id for run in reported] == ["Short", "New"]
-    assert len(notes) == 2 and notes[0].startswith("not started: Long__ddpg_uniform__1: about 60 min, 3")  # fmt: skip
+    assert len(notes) == 1 and notes[0].startswith("not started: Long__ddpg_uniform__1: about 60 min, 3")  # fmt: skip
     started.clear()
     assert sweep.run_local(runs, tmp_path, 2, False, reported.append) == []  # no deadline
     assert started == ["Long", "Short", "New", "Mid"]
@@ -384,7 +384,7 @@ def test_hours_leaves_the_runs_that_would_end_too_late(sweeps, tmp_path):
     proc = run_sweep(REPO, out, *GRID, "--seeds", "1-2", "--hours", "0.0001", "--", *TINY)
     assert proc.returncode == 0, proc.stderr
     assert "not started: Pendulum-v1__ddpg_uniform__2: about " in proc.stderr
-    assert "0 runs finished, 0 failed\n1 runs not started: they would end after --hours 0.0001" in proc.stdout  # fmt: skip
+    assert "0 runs finished, 0 failed\n1 runs not started (Pendulum-v1 1): they would end after --hours 0.0001" in proc.stdout  # fmt: skip
     assert len(run_folders(out)) == 1 and not list(out.glob(f"{sweep.RUNNING}/Pendulum-v1*"))
 
 
