@@ -73,6 +73,9 @@ DIAGNOSTICS = [
     ("ess", "ESS of the weights"),
     ("mean_weight", "mean weight"),
 ]
+# progress.csv columns read at the end of training: the running maximum priority, the one each
+# new transition enters with (an |TD error|; |TD error| + eps for proportional).
+END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
 
 
 def fail(message):
@@ -136,6 +139,13 @@ def second_half_mean(run, column):
     return float(np.mean(values[keep])) if keep.any() else np.nan
 
 
+def last_logged(run, column):
+    """The last finite value of a progress.csv column, NaN where the run does not log it."""
+    values = run.progress.get(column, np.array([]))
+    values = values[np.isfinite(values)]
+    return float(values[-1]) if len(values) else np.nan
+
+
 def run_record(run, threshold):
     """Every per-run number of the tables."""
     record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
@@ -143,6 +153,8 @@ def run_record(run, threshold):
         record["steps"], record["episodes"], record["reached"] = first_reach(run, threshold)
     for column, _ in DIAGNOSTICS:
         record[column] = second_half_mean(run, column)
+    for column, _ in END_DIAGNOSTICS:
+        record[column] = last_logged(run, column)
     return record
 
 
@@ -250,10 +262,11 @@ def improvement_table(records, reps, seed, min_seeds):
 
 
 def diagnostics_table(records, reps, seed):
-    """What each variant replayed: the DIAGNOSTICS columns, second half of training."""
+    """What each variant replayed: the DIAGNOSTICS columns over the second half of training,
+    the END_DIAGNOSTICS at its end."""
     logged = [
         (column, heading)
-        for column, heading in DIAGNOSTICS
+        for column, heading in DIAGNOSTICS + END_DIAGNOSTICS
         if any(np.isfinite(r[column]) for s in records.values() for rs in s.values() for r in rs)
     ]
     if not logged:
@@ -428,7 +441,10 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "Per run, the mean over the episodes of the second half of training of each episode's "
             "mean over its updates; then IQM across seeds [95% CI]. Age: environment steps since "
             "a replayed transition was stored. ESS: effective sample size (sum w)^2 / sum w^2 of "
-            "a batch's importance weights (the batch size when all weights are equal).",
+            "a batch's importance weights (the batch size when all weights are equal). Max "
+            "priority: the largest replayed |TD error| of the run (proportional: plus eps), its "
+            "running maximum at the end; every new transition enters with it (proportional: "
+            "raised to alpha).",
             diagnostics_table(records, reps, seed),
             "## Thresholds",
             threshold_table(),

@@ -11,11 +11,12 @@ import numpy as np  # noqa: E402
 from estimators import pooled_iqm, stratified_bootstrap_ci  # noqa: E402
 from run_folders import episodes_finished  # noqa: E402
 
-# progress.csv columns drawn over training in replay_diagnostics.png: (column, axis label).
+# progress.csv columns drawn over training in replay_diagnostics.png: (column, axis label, scale).
 DIAGNOSTIC_PANELS = [
-    ("replay_age", "replayed age (environment steps)"),
-    ("replay_abs_td", "replayed |TD error|"),
-    ("ess", "effective sample size of the weights"),
+    ("replay_age", "replayed age (environment steps)", "linear"),
+    ("replay_abs_td", "replayed |TD error|", "log"),
+    ("max_priority", "running max priority (a new transition's)", "log"),
+    ("ess", "effective sample size of the weights", "linear"),
 ]
 BINS = 30  # replay diagnostics: per run, the mean of the episodes ending in each of 30 bins
 EPISODE_POINTS = 50  # learning curves over episodes: the grid they are interpolated onto
@@ -90,7 +91,7 @@ def binned(run, column, edges):
     return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
 
 
-def diagnostic_panel(ax, runs_by_script, column, ylabel, labels, reps, seed):
+def diagnostic_panel(ax, runs_by_script, column, ylabel, scale, labels, reps, seed):
     """One progress.csv column over training, one line per variant that logs it."""
     for script, runs in runs_by_script.items():
         if not all(column in run.progress for run in runs):
@@ -114,6 +115,7 @@ def diagnostic_panel(ax, runs_by_script, column, ylabel, labels, reps, seed):
         ax.text(0.5, 0.5, f"no run logs {column}", ha="center", transform=ax.transAxes)
     else:
         ax.legend(fontsize=8)
+        ax.set_yscale(scale)
     ax.set(title=ylabel, xlabel="environment steps", ylabel=ylabel)
 
 
@@ -142,11 +144,12 @@ def replay_count_panel(ax, runs_by_script, labels):
 
 
 def replay_diagnostics(runs_by_script, env_id, labels, path, reps, seed):
-    """For one task: replayed age, replayed |TD error| and effective sample size over training,
-    the variants side by side on each axis, and the replay-count histograms."""
-    fig, axes = plt.subplots(1, len(DIAGNOSTIC_PANELS) + 1, figsize=(20, 4.2))
-    for ax, (column, ylabel) in zip(axes, DIAGNOSTIC_PANELS):
-        diagnostic_panel(ax, runs_by_script, column, ylabel, labels, reps, seed)
+    """For one task: replayed age, replayed |TD error|, the running max priority and effective
+    sample size over training, the variants side by side on each axis, and the replay-count
+    histograms."""
+    fig, axes = plt.subplots(1, len(DIAGNOSTIC_PANELS) + 1, figsize=(25, 4.2))
+    for ax, (column, ylabel, scale) in zip(axes, DIAGNOSTIC_PANELS):
+        diagnostic_panel(ax, runs_by_script, column, ylabel, scale, labels, reps, seed)
     replay_count_panel(axes[-1], runs_by_script, labels)
     fig.suptitle(
         f"{env_id}: what each variant replayed (per episode, the mean over its updates; "
