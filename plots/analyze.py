@@ -140,10 +140,9 @@ def second_half_mean(run, column):
 
 
 def last_logged(run, column):
-    """The last finite value of a progress.csv column, NaN where the run does not log it."""
-    values = run.progress.get(column, np.array([]))
-    values = values[np.isfinite(values)]
-    return float(values[-1]) if len(values) else np.nan
+    """The value of a progress.csv column at the run's last episode, NaN where the run does not
+    log it (the PER scripts write max_priority on every row)."""
+    return float(run.progress[column][-1]) if column in run.progress else np.nan
 
 
 def run_record(run, threshold):

@@ -146,7 +146,9 @@ def make_run(
     progress["replay_abs_td"] = [None] + [0.5] * (len(episodes) - 1)
     if script != "ddpg_uniform":
         progress["ess"] = [None] + [20.0] * (len(episodes) - 1)
-        progress["max_priority"] = [None] + [seed * i for i in range(2, len(episodes) + 1)]  # 50 s
+        progress["max_priority"] = [
+            seed * i for i in range(1, len(episodes) + 1)
+        ]  # ends at 50 seed
     write_csv(os.path.join(path, "progress.csv"), progress)
     counts = {"replays": [0, 1, 2], "transitions": [10, 20, 10]}
     write_csv(os.path.join(path, "replay_counts.csv"), counts)
@@ -232,7 +234,7 @@ def test_results_table_on_known_runs(sweep):
     assert rank_improvement[5] == "0.50 [0.50, 0.50]"  # no drops on either side: all ties
     replayed = table_row(markdown, "## What each", f"{ENV} | PER, rank-based")
     assert replayed[2:5] == ["200 [100, 300]", "0.500 [0.500, 0.500]", "20.000 [20.000, 20.000]"]
-    assert replayed[5] == "100.000 [50.000, 150.000]"  # max priority at the end: 50 s, s = 1 to 3
+    assert replayed[5] == "100.000 [50.000, 150.000]"  # max priority at the end: 50, 100, 150
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[4] == "n/a"
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[5] == "n/a"
     assert "| InvertedPendulum-v5 | 900 |" in markdown
