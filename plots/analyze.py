@@ -210,7 +210,11 @@ def task_table(env_id, runs_by_script, records, reps, seed):
 
 def improvement_cell(per_tasks, uniform_tasks, reps, seed):
     """'P [low, high]': PER's probability of improvement over uniform, averaged over the given
-    tasks, with its 95% CI (seeds resampled per task and per variant independently)."""
+    tasks, with its 95% CI (seeds resampled per task and per variant independently). One task
+    where a variant has a single seed gets no CI: resampling one seed cannot show its spread."""
+    if len(per_tasks) == 1 and min(len(per_tasks[0]), len(uniform_tasks[0])) == 1:
+        point = average_probability_of_improvement(per_tasks, uniform_tasks)
+        return f"{point:.2f} (no CI: 1 seed)"
     interval = stratified_bootstrap_ci(
         average_probability_of_improvement, per_tasks, uniform_tasks, reps=reps, seed=seed
     )

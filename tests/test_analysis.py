@@ -264,7 +264,8 @@ def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
     assert "| all tasks |" not in markdown
     row = table_row(markdown, heading, "all 2 tasks with 3+ seeds")
     assert row[1:4] == ["PER, proportional", "7, 7", "0.50 [0.50, 0.50]"]
-    assert table_row(markdown, heading, "Walker2d-v5")[2:4] == ["3, 1", "1.00 [1.00, 1.00]"]
+    # Uniform's single seed on Walker2d: the point estimate, and no interval to pretend with.
+    assert table_row(markdown, heading, "Walker2d-v5")[2:4] == ["3, 1", "1.00 (no CI: 1 seed)"]
     markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 1)
     assert table_row(markdown, heading, "all tasks")[2:4] == ["10, 8", "0.67 [0.67, 0.67]"]
     # With only one task left to average (Hopper) there is no row over tasks at all.
