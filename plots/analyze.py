@@ -157,21 +157,32 @@ def run_record(run, threshold):
     return record
 
 
+def estimate(statistic, *samples, reps, seed):
+    """(point, CI low, CI high) of `statistic(*samples)`, each sample a list of tasks' runs. The
+    CI is the 95% stratified bootstrap, except for a sample of one run in every task: resampling
+    one run gives it back every time, so its interval would be a point. Low and high are then NaN."""
+    if any(all(len(task) == 1 for task in sample) for sample in samples):
+        return float(statistic(*samples)), np.nan, np.nan
+    return tuple(map(float, stratified_bootstrap_ci(statistic, *samples, reps=reps, seed=seed)))
+
+
 def summarize(values, reps, seed):
-    """(IQM across seeds, CI low, CI high) of per-run values, or None when none is finite. The CI
-    is the 95% bootstrap over the seeds (one task: the only stratum)."""
+    """(IQM across seeds, CI low, CI high) of per-run values, or None when none is finite (one
+    task: the only stratum)."""
     values = np.asarray(values, dtype=float)
     values = values[np.isfinite(values)]
     if len(values) == 0:
         return None
-    return tuple(map(float, stratified_bootstrap_ci(pooled_iqm, [values], reps=reps, seed=seed)))
+    return estimate(pooled_iqm, [values], reps=reps, seed=seed)
 
 
 def cell(summary, digits=0):
-    """'IQM [low, high]' with thousands separators, or 'n/a'."""
+    """'IQM [low, high]' with thousands separators, 'IQM (no CI: 1 seed)', or 'n/a'."""
     if summary is None:
         return "n/a"
     point, low, high = summary
+    if np.isnan(low):
+        return f"{point:,.{digits}f} (no CI: 1 seed)"
     return f"{point:,.{digits}f} [{low:,.{digits}f}, {high:,.{digits}f}]"
 
 
@@ -210,12 +221,8 @@ def task_table(env_id, runs_by_script, records, reps, seed):
 
 def improvement_cell(per_tasks, uniform_tasks, reps, seed):
     """'P [low, high]': PER's probability of improvement over uniform, averaged over the given
-    tasks, with its 95% CI (seeds resampled per task and per variant independently). One task
-    where a variant has a single seed gets no CI: resampling one seed cannot show its spread."""
-    if len(per_tasks) == 1 and min(len(per_tasks[0]), len(uniform_tasks[0])) == 1:
-        point = average_probability_of_improvement(per_tasks, uniform_tasks)
-        return f"{point:.2f} (no CI: 1 seed)"
-    interval = stratified_bootstrap_ci(
+    tasks, with its 95% CI (seeds resampled per task and per variant independently)."""
+    interval = estimate(
         average_probability_of_improvement, per_tasks, uniform_tasks, reps=reps, seed=seed
     )
     return cell(interval, digits=2)
@@ -323,8 +330,7 @@ def paper_measures_table(pools, records, reps, seed):
             if script != BASELINE and baseline and "episodes" in rows[0]:
                 per = [np.array([r["episodes"] for r in rows])]
                 uniform = [np.array([r["episodes"] for r in baseline])]
-                interval = stratified_bootstrap_ci(iqm_ratio, per, uniform, reps=reps, seed=seed)
-                ratio = cell(interval, digits=2)
+                ratio = cell(estimate(iqm_ratio, per, uniform, reps=reps, seed=seed), digits=2)
             cells = [
                 env_id,
                 VARIANTS.get(script, script),

@@ -146,9 +146,8 @@ def make_run(
     progress["replay_abs_td"] = [None] + [0.5] * (len(episodes) - 1)
     if script != "ddpg_uniform":
         progress["ess"] = [None] + [20.0] * (len(episodes) - 1)
-        progress["max_priority"] = [
-            seed * i for i in range(1, len(episodes) + 1)
-        ]  # ends at 50 seed
+        # The running max priority, ending at 50 seed.
+        progress["max_priority"] = [seed * i for i in range(1, len(episodes) + 1)]
     write_csv(os.path.join(path, "progress.csv"), progress)
     counts = {"replays": [0, 1, 2], "transitions": [10, 20, 10]}
     write_csv(os.path.join(path, "replay_counts.csv"), counts)
@@ -266,6 +265,9 @@ def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
     assert row[1:4] == ["PER, proportional", "7, 7", "0.50 [0.50, 0.50]"]
     # Uniform's single seed on Walker2d: the point estimate, and no interval to pretend with.
     assert table_row(markdown, heading, "Walker2d-v5")[2:4] == ["3, 1", "1.00 (no CI: 1 seed)"]
+    walker = table_row(markdown, "### Walker2d-v5", "uniform")  # the same in the task's table
+    assert walker[1:3] == ["1", "100 (no CI: 1 seed)"]
+    assert table_row(markdown, "### Walker2d-v5", "PER, proportional")[2] == "1,200 [1,100, 1,300]"
     markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 1)
     assert table_row(markdown, heading, "all tasks")[2:4] == ["10, 8", "0.67 [0.67, 0.67]"]
     # With only one task left to average (Hopper) there is no row over tasks at all.
