@@ -17,8 +17,8 @@ evaluation), and prints, averaged over the episodes:
 A tanh actor that has learned to push every action to ±1 shows a share near 1; on
 HalfCheetah-v5 that alone costs 0.1 · 6 = 0.6 per step, -600 over a 1,000-step episode.
 
-Bad input (no such folder, no model.pt or config.json, `--episodes` below 1, `--tol` outside
-[0, 1)) prints one line on stderr and exits with code 2.
+Bad input (no such folder, no readable config.json or model.pt, a model of another task,
+`--episodes` below 1, `--tol` outside [0, 1)) prints one line on stderr and exits with code 2.
 """
 
 import argparse
@@ -31,13 +31,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-# Actor and make_env are the same text in all three scripts (tests/test_diff.py holds them to it).
-from ddpg_uniform import Actor, make_env  # noqa: E402
-
-
-def bad_input(message):
-    print(f"policy_probe.py: {message}", file=sys.stderr)
-    sys.exit(2)
+# These are the same text in all three scripts (tests/test_diff.py holds them to it).
+from ddpg_uniform import Actor, bad_input, make_env  # noqa: E402
 
 
 def load_actor_state(run_dir):
@@ -86,14 +81,14 @@ def probe(run_dir, episodes, tol):
         actor.load_state_dict(state)
     except RuntimeError:
         bad_input(f"{run_dir}: model.pt's actor does not fit {env_id}'s spaces")
-    returns, lengths, parts, scaled = [], [], [], []
+    returns, parts, scaled = [], [], []
     for _ in range(episodes):
         episode_return, episode_parts, actions = play(actor, env)
         returns.append(episode_return)
-        lengths.append(len(actions))
         parts.append(episode_parts)
         scaled.append(on_tanh_scale(actions, env.action_space.low, env.action_space.high))
     env.close()
+    lengths = [len(episode) for episode in scaled]
     scaled = np.concatenate(scaled)
     result = {"env_id": env_id, "episodes": episodes, "return": np.mean(returns)}
     for key in sorted(set().union(*parts)):

@@ -98,6 +98,19 @@ def test_prints_every_measure(tmp_path):
     assert "share of actions within 0.01 of a bound: 0.000" in result.stdout
 
 
+@pytest.fixture(scope="module")
+def bad_runs(tmp_path_factory):
+    """One good run folder and one of each kind of broken one."""
+    root = tmp_path_factory.mktemp("bad_runs")
+    for name in ["ok", "nomodel", "noconfig", "garbage", "other"]:
+        save_run(root / name, "InvertedPendulum-v5", 0)
+    (root / "nomodel" / "model.pt").unlink()
+    (root / "noconfig" / "config.json").unlink()
+    (root / "garbage" / "model.pt").write_text("not a checkpoint")
+    (root / "other" / "config.json").write_text('{"env_id": "Hopper-v5", "seed": 0}')
+    return root
+
+
 @pytest.mark.parametrize(
     "case, args, message",
     [
@@ -110,17 +123,8 @@ def test_prints_every_measure(tmp_path):
         ("tol", ["{tmp}/ok", "--tol", "1"], "--tol 1.0"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_2(tmp_path, case, args, message):
-    save_run(tmp_path / "ok", "InvertedPendulum-v5", 0)
-    save_run(tmp_path / "nomodel", "InvertedPendulum-v5", 0)
-    (tmp_path / "nomodel" / "model.pt").unlink()
-    save_run(tmp_path / "noconfig", "InvertedPendulum-v5", 0)
-    (tmp_path / "noconfig" / "config.json").unlink()
-    save_run(tmp_path / "garbage", "InvertedPendulum-v5", 0)
-    (tmp_path / "garbage" / "model.pt").write_text("not a checkpoint")
-    save_run(tmp_path / "other", "InvertedPendulum-v5", 0)
-    (tmp_path / "other" / "config.json").write_text('{"env_id": "Hopper-v5", "seed": 0}')
-    result = run_probe(*[arg.format(tmp=tmp_path) for arg in args])
+def test_bad_input_is_one_line_and_exit_2(bad_runs, case, args, message):
+    result = run_probe(*[arg.format(tmp=bad_runs) for arg in args])
     assert result.returncode == 2
     assert result.stdout == ""
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
