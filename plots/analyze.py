@@ -9,7 +9,8 @@ Writes into --out:
   task's threshold (THRESHOLDS), the probability that each PER variant beats uniform (and is
   steadier), the paper's own measures (its Table 1's maximum average return; PER's episodes to
   the threshold over uniform's), and what each variant replayed (the replay diagnostics of
-  progress.csv); a warning first if a task's variants ran with different flags;
+  progress.csv), then each run's own numbers; a warning first if a task's variants ran with
+  different flags;
 - learning_curves.png: evaluation return against environment steps and against training
   episodes, one column per task (figures.py);
 - replay_diagnostics.png: for one task (--diagnostics-env), replayed age, replayed |TD error|,
@@ -148,6 +149,7 @@ def last_logged(run, column):
 def run_record(run, threshold):
     """Every per-run number of the tables."""
     record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
+    record["best"] = float(np.max(run.evals["eval_return_mean"]))
     if threshold is not None:
         record["steps"], record["episodes"], record["reached"] = first_reach(run, threshold)
     for column, _ in DIAGNOSTICS:
@@ -375,6 +377,27 @@ def flag_warnings(pools):
     ]
 
 
+def each_run_table(pools, records):
+    """One row per run: the per-run numbers behind the IQMs, and where it first reached the
+    task's threshold."""
+    columns = ["task", "variant", "seed", "final return", "best evaluation", "AUC"]
+    columns += ["drop below best", "first at threshold (step, episode)"]
+    lines = ["| " + " | ".join(columns) + " |", "|---|---|" + "---:|" * (len(columns) - 2)]
+    for env_id in pools:
+        for script, runs in pools[env_id].items():
+            for run, record in zip(runs, records[env_id][script]):
+                if "reached" not in record:
+                    first = "n/a"
+                elif record["reached"]:
+                    first = f"{record['steps']:,.0f}, {record['episodes']:,.0f}"
+                else:
+                    first = "never"
+                cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
+                cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
+                lines.append("| " + " | ".join(cells + [first]) + " |")
+    return "\n".join(lines)
+
+
 def threshold_table():
     """THRESHOLDS as markdown."""
     lines = ["| task | threshold | why |", "|---|---:|---|"]
@@ -455,6 +478,11 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "running maximum at the end; every new transition enters with it (proportional: "
             "raised to alpha).",
             diagnostics_table(records, reps, seed),
+            "## Each run",
+            "The numbers of each run that the IQMs above summarize, and its best evaluation (the "
+            "largest mean over one evaluation's episodes). First at threshold: the step and the "
+            "training episode of its first evaluation at or above the task's threshold.",
+            each_run_table(pools, records),
             "## Thresholds",
             threshold_table(),
             "## Runs",

@@ -241,6 +241,20 @@ def test_results_table_on_known_runs(sweep):
     assert "9 runs, 9.00 core-hours in all" in markdown
 
 
+def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
+    pools, refused = pool_runs([sweep])
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    section = markdown.split("## Each run", 1)[1].split("## Thresholds", 1)[0]
+    assert sum(line.startswith(f"| {ENV} |") for line in section.splitlines()) == 9
+    # final, best, AUC, drop; then the first evaluation at 900: step 2000, episode 20
+    proportional = table_row(markdown, "## Each run", f"{ENV} | PER, proportional | 2")
+    assert proportional[3:] == ["833", "1,000", "700", "100", "2,000, 20"]
+    uniform = table_row(markdown, "## Each run", f"{ENV} | uniform | 3")
+    assert uniform[3:] == ["300", "300", "300", "0", "never"]
+    rank = table_row(markdown, "## Each run", f"{ENV} | PER, rank-based | 1")
+    assert rank[3:] == ["1,000", "1,000", "1,000", "0", "1,000, 10"]
+
+
 def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
     # Two tasks of 3 and 4 seeds where PER wins on the final return in every pair and in none,
     # and one where uniform has a single seed (PER 3) and PER wins: P = 0.5 over the first
