@@ -381,10 +381,12 @@ def resumed(sweeps):
 def test_hours_leaves_the_runs_that_would_end_too_late(sweeps, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(sweeps["repo"] / "sweep" / "runs", out)  # seed 1 done, at its logged speed
-    proc = run_sweep(REPO, out, *GRID, "--seeds", "1-2", "--hours", "0.0001", "--", *TINY)
+    # 1e-9 h (3.6 us) is shorter than any run. 0.0001 h (0.36 s) was not: the tiny run logs
+    # about 520 steps per second on an idle machine, and at over 555 its 200 steps fit.
+    proc = run_sweep(REPO, out, *GRID, "--seeds", "1-2", "--hours", "1e-9", "--", *TINY)
     assert proc.returncode == 0, proc.stderr
     assert "not started: Pendulum-v1__ddpg_uniform__2: about " in proc.stderr
-    assert "0 runs finished, 0 failed\n1 runs not started (Pendulum-v1 1): they would end after --hours 0.0001" in proc.stdout  # fmt: skip
+    assert "0 runs finished, 0 failed\n1 runs not started (Pendulum-v1 1): they would end after --hours 1e-09" in proc.stdout  # fmt: skip
     assert len(run_folders(out)) == 1 and not list(out.glob(f"{sweep.RUNNING}/Pendulum-v1*"))
 
 
