@@ -20,9 +20,11 @@ Choices shared by the three scripts (the README explains each one):
 - The authors' code uses one learning rate of 1e-4 and clips gradient norms at 5; we follow the
   paper (actor 1e-4, critic 1e-3) and do not clip.
 - Learning starts after 640 transitions, as in the authors' code (Algorithm 1 waits for a full
-  buffer); the policy plus noise acts from the first step, there is no random warm-up.
+  buffer); the policy plus noise acts from the first step, unless --random-steps asks for
+  uniformly random actions first (the warm-up of TD3, CleanRL and Tianshou).
 - Ornstein-Uhlenbeck noise with theta 0.15, sigma 0.2 and dt = 1 (one environment step), in units
   of half the action range, reset at the start of every episode (Algorithm 1, line 6).
+  With --ou-theta 1 each step is independent Gaussian noise, sigma N(0, 1).
 - Gymnasium semantics: a terminal state does not bootstrap; a time-limit truncation does, from the
   true final observation. The authors' code treats truncation as terminal.
 """
@@ -64,6 +66,7 @@ class Args:
     seed: int = arg(1, "seed of the environment, networks, noise and replay sampler")
     total_timesteps: int = arg(1_000_000, "environment steps to train for")
     learning_starts: int = arg(640, "transitions stored before the first update (authors' code)")
+    random_steps: int = arg(0, "first steps that act uniformly at random (TD3's warm-up); 0: none")
     buffer_size: int = arg(10_000, "replay buffer capacity (paper: 1e4)")
     batch_size: int = arg(32, "minibatch size")
     gamma: float = arg(0.99, "discount factor")
@@ -71,7 +74,7 @@ class Args:
     actor_lr: float = arg(1e-4, "Adam learning rate of the actor")
     critic_lr: float = arg(1e-3, "Adam learning rate of the critic")
     critic_l2: float = arg(0.01, "L2 penalty: critic_l2 * sum of squared critic parameters")
-    ou_theta: float = arg(0.15, "mean reversion of the Ornstein-Uhlenbeck noise")
+    ou_theta: float = arg(0.15, "mean reversion of the OU noise; 1: independent Gaussian noise")
     ou_sigma: float = arg(0.2, "scale of the Ornstein-Uhlenbeck noise (half action ranges)")
     eval_every: int = arg(10_000, "environment steps between evaluations")
     eval_episodes: int = arg(10, "episodes of the noise-free policy per evaluation")
@@ -116,6 +119,7 @@ def parse_args(argv=None) -> Args:
         (args.batch_size >= 1, "--batch-size must be >= 1"),
         (args.buffer_size >= args.batch_size, "--buffer-size must be >= --batch-size"),
         (args.learning_starts >= args.batch_size, "--learning-starts must be >= --batch-size"),
+        (args.random_steps >= 0, "--random-steps must be >= 0"),
         (0 <= args.gamma <= 1, "--gamma must lie in [0, 1]"),
         (0 < args.tau <= 1, "--tau must lie in (0, 1]"),
         (args.actor_lr > 0 and args.critic_lr > 0, "learning rates must be > 0"),
@@ -435,10 +439,13 @@ if __name__ == "__main__":
         # PER-BEGIN: anneal the importance-sampling exponent linearly from beta0 to 1 over training
         beta = args.beta0 + (1.0 - args.beta0) * global_step / args.total_timesteps
         # PER-END
-        # Act: the deterministic policy plus temporally correlated noise, clipped to the bounds.
-        with torch.no_grad():
-            action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
-        action = np.clip(action + noise_scale * noise.sample(), action_low, action_high)
+        if global_step < args.random_steps:  # warm-up: uniform over the action box, no OU step
+            action = env.action_space.sample()
+        else:  # the deterministic policy plus temporally correlated noise, clipped to the bounds
+            with torch.no_grad():
+                obs_tensor = torch.as_tensor(obs, dtype=torch.float32, device=device)
+                action = actor(obs_tensor).cpu().numpy()
+            action = np.clip(action + noise_scale * noise.sample(), action_low, action_high)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         episode_return += float(reward)
         episode_length += 1

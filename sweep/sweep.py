@@ -26,15 +26,19 @@ within H hours: a run cut short starts again from scratch, so its time would be 
 """
 
 import argparse
+import ast
 import csv
 import dataclasses
 import hashlib
+import importlib.metadata
 import json
 import os
+import platform
 import re
 import shlex
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -53,10 +57,78 @@ RESERVED = ["env_id", "seed", "total_timesteps", "threads", "runs_dir"]  # flags
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 RUNNING = "_running"  # DIR/_running/<run>/: a run in progress, its log beside its run folder
 LOG = "sweep.log"  # the script's stdout and stderr
-PAPER = [  # (env ids, seeds, total steps, pass-through flags): Hou et al.'s tasks (issue 11)
-    (["InvertedPendulum-v5", "InvertedDoublePendulum-v5"], range(1, 11), 50_000, ["--eval-every", "1000"]),
-    (["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"], range(1, 6), 300_000, ["--eval-every", "5000"]),
-]  # fmt: skip
+PACKAGES = ["torch", "numpy", "numba", "gymnasium", "mujoco"]  # their versions go in provenance
+PENDULUMS = ["InvertedPendulum-v5", "InvertedDoublePendulum-v5"]
+LOCOMOTION = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
+# Tianshou's DDPG benchmark settings (examples/mujoco/mujoco_ddpg.py): 1e-3 for both networks,
+# tau 0.005, batch 256, buffer 1e6, no L2, Gaussian noise 0.1 max action (OU with theta 1 is
+# sigma N(0, 1) each step), 25,000 uniformly random actions before the first update.
+FIELD = [
+    "--buffer-size",
+    "1000000",
+    "--batch-size",
+    "256",
+    "--actor-lr",
+    "1e-3",
+    "--critic-lr",
+    "1e-3",
+    "--tau",
+    "0.005",
+    "--critic-l2",
+    "0",
+    "--ou-theta",
+    "1",
+    "--ou-sigma",
+    "0.1",
+    "--random-steps",
+    "25000",
+    "--learning-starts",
+    "25000",
+]
+# The settings the sensitivity study varies, one at a time, from the paper's defaults.
+SENSITIVITY = [
+    ["--buffer-size", "100000"],
+    ["--critic-lr", "1e-4"],
+    ["--critic-l2", "0"],
+    ["--tau", "0.001"],
+    ["--batch-size", "64"],
+]
+
+
+@dataclass(frozen=True)
+class Preset:
+    help: str
+    out: str  # the default --out, relative to the repository
+    groups: list  # (scripts, env ids, seeds, total steps, pass-through flags), run in this order
+
+
+PRESETS = {
+    "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/runs", [
+        (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
+        (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
+    ]),
+    "quick": Preset("uniform against rank-based PER on InvertedDoublePendulum-v5, 5 seeds: "
+                    "about 20 minutes on 2 cores", "runs/quick", [
+        (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 6), 25_000,
+         ["--eval-every", "1000"]),
+    ]),
+    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",
+                    "sweep/field", [
+        (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
+    ]),
+    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
+                    "sweep/no_l2", [
+        (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000, ["--critic-l2", "0", "--eval-every", "5000"]),
+    ]),
+    "sensitivity": Preset("one setting at a time from the paper's, on InvertedDoublePendulum-v5 "
+                          "and Hopper-v5: 165 runs", "sweep/sensitivity", [
+        (SCRIPTS, ["Hopper-v5"], range(1, 6), 100_000, ["--eval-every", "5000"]),
+        *[(SCRIPTS, env_ids, range(1, 6), steps, setting + ["--eval-every", every])
+          for setting in SENSITIVITY
+          for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
+                                        (["Hopper-v5"], 100_000, "5000")]],
+    ]),
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -92,6 +164,8 @@ class Result:
     log: Path
     folder: Path | None = None  # the finished run folder in DIR
     error: str | None = None  # None: the run finished
+    commit_error: str | None = None  # the run finished, but git did not commit it
+    skipped: str | None = None  # not run here: another process holds the run
 
 
 # ---------------------------------------------------------------------------------- the grid
@@ -107,9 +181,10 @@ def expand(scripts, env_ids, seeds, total_timesteps, extra):
     ]
 
 
-def paper_runs():
-    """The paper reproduction: each group of tasks in turn, the short pendulum tasks first."""
-    return [run for group in PAPER for run in expand(SCRIPTS, *group)]
+def preset_runs(name, scripts=None):
+    """A preset's runs, group by group; with scripts, only theirs."""
+    runs = [run for group in PRESETS[name].groups for run in expand(*group)]
+    return [run for run in runs if scripts is None or run.script in scripts]
 
 
 def parse_seeds(tokens):
@@ -165,17 +240,23 @@ def parse_args(argv):
     parser = ArgumentParser(description=__doc__.split("\n\n")[0], epilog="See sweep/README.md.")
     add = parser.add_argument
     # fmt: off
-    add("--preset", choices=["paper"], help="the paper's grid (issue 11) instead of the next four")
+    add("--preset", choices=PRESETS, metavar="NAME",
+        help="a whole grid instead of --env-ids, --seeds, --total-timesteps and the flags after "
+             "--: " + "; ".join(f"{name}: {preset.help}" for name, preset in PRESETS.items()))
     add("--scripts", nargs="+", choices=SCRIPTS, metavar="SCRIPT",
-        help="of ddpg_uniform, ddpg_per_proportional, ddpg_per_rank (default: all three)")
+        help="of ddpg_uniform, ddpg_per_proportional, ddpg_per_rank (default: all three; with "
+             "--preset, the preset's runs of these scripts)")
     add("--env-ids", nargs="+", metavar="ENV_ID", help="Gymnasium ids")
     add("--seeds", nargs="+", help="seeds and ranges: 1-10, or 1 2 5, or 1-3 7")
     add("--total-timesteps", type=int, metavar="N", help="the steps of every run")
-    add("--out", type=Path, default=ROOT / "sweep" / "runs", metavar="DIR",
-        help="where the run folders go (default: sweep/runs/)")
+    add("--out", type=Path, metavar="DIR",
+        help="where the run folders go (default: the preset's folder, or sweep/runs/)")
     add("--workers", type=int, default=os.cpu_count(), metavar="N",
         help="runs at a time (default: the number of cores)")
     add("--commit", action="store_true", help="git-commit each finished run's json and csv files")
+    add("--allow-dirty", action="store_true",
+        help="run even with uncommitted changes to a file the runs import (their text is then "
+             "recorded, but no analysis pools such runs)")
     add("--hours", type=float, metavar="H",
         help="start only the runs expected to end within H hours, by the finished runs' speed")
     add("--print-commands", action="store_true", help="print one command per run, run nothing")
@@ -187,13 +268,16 @@ def parse_args(argv):
         help="each Slurm job's time limit in minutes (default: 720)")
     # fmt: on
     args = parser.parse_args(own)
-    args.out = args.out.resolve()
-    grid = [args.scripts, args.env_ids, args.seeds, args.total_timesteps]
+    default_out = PRESETS[args.preset].out if args.preset else "sweep/runs"
+    args.out = (args.out or ROOT / default_out).resolve()
+    if args.out.exists() and not args.out.is_dir():
+        bad_input(f"--out {args.out}: not a folder")
+    grid = [args.env_ids, args.seeds, args.total_timesteps]
     if args.preset and (any(option is not None for option in grid) or extra):
-        bad_input("--preset sets the whole grid: drop --scripts, --env-ids, --seeds, "
-                  "--total-timesteps and the flags after --")  # fmt: skip
-    if not args.preset and None in grid[1:]:
-        bad_input("give --env-ids, --seeds and --total-timesteps, or --preset paper")
+        bad_input("--preset sets the grid: drop --env-ids, --seeds, --total-timesteps "
+                  "and the flags after --")  # fmt: skip
+    if not args.preset and None in grid:
+        bad_input("give --env-ids, --seeds and --total-timesteps, or --preset NAME")
     if args.workers < 1 or args.timeout_min < 1:
         bad_input("--workers and --timeout-min must be >= 1")
     if args.hours is not None and not args.hours > 0:  # not > 0: NaN too
@@ -201,7 +285,7 @@ def parse_args(argv):
     if args.hours is not None and (args.submitit or args.print_commands):
         bad_input("--hours is for the runs made here, not with --submitit or --print-commands")
     if args.preset:
-        return args, paper_runs()
+        return args, checked(preset_runs(args.preset, args.scripts))
     if args.total_timesteps < 1:
         bad_input("--total-timesteps must be >= 1")
     for env_id in args.env_ids:  # an id with a module ("module:Env-v0") registers on import
@@ -218,7 +302,57 @@ def parse_args(argv):
     runs = expand(scripts, args.env_ids, parse_seeds(args.seeds), args.total_timesteps, extra)
     if len(set(runs)) < len(runs):
         bad_input("the grid names a run twice (a script, env id or seed given twice)")
-    return args, runs
+    return args, checked(runs)
+
+
+def checked(runs):
+    """The runs, once every script has been shown to take its flags: before any run starts,
+    since a misspelt flag would fail every run (and, abbreviated, only at its end)."""
+    for script, extra in sorted({(run.script, run.extra) for run in runs}):
+        if error := flag_error(list(extra), script_fields(script)):
+            bad_input(f"the flags after --: {error} for {script}.py")
+    return runs
+
+
+def script_fields(script):
+    """{flag name: type name} of the script's Args, read from its source (no import)."""
+    tree = ast.parse((ROOT / f"{script}.py").read_text())
+    args = next(
+        node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"
+    )
+    return {
+        node.target.id: ast.unparse(node.annotation)
+        for node in args.body
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+    }
+
+
+def flag_error(tokens, fields):
+    """Why the script would refuse these flags (a name it lacks, abbreviated or misspelt; a
+    value of the wrong type; a switch given a value), or None."""
+    i = 0
+    while i < len(tokens):
+        name, value = tokens[i][2:], None
+        if "=" in name:
+            name, value = name.split("=", 1)
+        elif i + 1 < len(tokens) and not tokens[i + 1].startswith("--"):
+            value, i = tokens[i + 1], i + 1
+        i += 1
+        key = name.replace("-", "_")
+        if fields.get(key.removeprefix("no_")) == "bool" and value is None:
+            continue  # --save-model, --no-save-model
+        kind = fields.get(key)
+        if kind is None:
+            return f"--{name} is not a flag of the script (no abbreviations)"
+        if kind == "bool":
+            return f"--{name} is a switch: give --{name} or --no-{name}, without a value"
+        if value is None:
+            return f"--{name} needs a value"
+        try:
+            {"int": int, "float": float}.get(kind, str)(value)
+        except ValueError:
+            return f"--{name} {value}: not {'an' if kind == 'int' else 'a'} {kind}"
+    return None
 
 
 def one_run_command(run, args):
@@ -227,6 +361,7 @@ def one_run_command(run, args):
     command += ["--env-ids", run.env_id, "--seeds", str(run.seed)]
     command += ["--total-timesteps", str(run.total_timesteps)]
     command += ["--commit"] if args.commit else []
+    command += ["--allow-dirty"] if args.allow_dirty else []
     return shlex.join(command + (["--", *run.extra] if run.extra else []))
 
 
@@ -234,11 +369,12 @@ def one_run_command(run, args):
 
 
 def read_config(folder):
-    """The run's config.json, or None."""
+    """The run's config.json as a dict, or None."""
     try:
-        return json.loads((folder / "config.json").read_text())
+        config = json.loads((folder / "config.json").read_text())
     except (OSError, ValueError):
         return None
+    return config if isinstance(config, dict) else None
 
 
 def same_run(config, run):
@@ -246,7 +382,10 @@ def same_run(config, run):
     config.json holds the values asked for (so --eval-every=100 matches --eval-every 100)."""
     recorded = config.get("provenance", {}).get("args")
     wanted = flag_values(run.args)
-    if recorded is None or flag_values(recorded).keys() != wanted.keys():
+    try:
+        if recorded is None or flag_values(recorded).keys() != wanted.keys():
+            return False
+    except (ValueError, AttributeError, TypeError):  # args that no sweep wrote
         return False
     return all(same_value(config.get(key), text) for key, text in wanted.items())
 
@@ -261,15 +400,44 @@ def same_value(value, text):
         return False
 
 
+def unfinished(folder):
+    """None if the run folder's eval.csv has reached the run's last step; else why not, starting
+    with "unfinished" for a run cut short and naming the fault of a corrupt one."""
+    config = read_config(folder)
+    if config is None:
+        return "corrupt: config.json is missing or not a JSON object"
+    total = config.get("total_timesteps")
+    if type(total) is not int:
+        return f"corrupt: config.json's total_timesteps is {total!r}, not a whole number"
+    try:
+        with open(folder / "eval.csv", newline="") as f:
+            reader = csv.DictReader(f)
+            rows = list(reader)
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        return f"corrupt: eval.csv cannot be read ({error})"
+    if "global_step" not in (reader.fieldnames or []):
+        return "corrupt: eval.csv has no global_step column"
+    if not rows:
+        return "unfinished: eval.csv has no evaluation yet"
+    last = rows[-1]
+    if any(value in (None, "") for value in last.values()):
+        return f"corrupt: eval.csv's last row is incomplete ({','.join(v or '' for v in last.values())})"  # fmt: skip
+    if not re.fullmatch(r"\d+", last["global_step"]):
+        return f"corrupt: eval.csv's last global_step is {last['global_step']!r}, not a step"
+    if int(last["global_step"]) != total:
+        return f"unfinished: eval.csv reaches step {last['global_step']} of {total}"
+    return None
+
+
 def finished(folder):
     """Whether the run folder's eval.csv has reached the run's last step."""
-    config = read_config(folder)
-    try:
-        with open(folder / "eval.csv") as f:
-            rows = list(csv.DictReader(f))
-    except OSError:
-        return False
-    return bool(config and rows) and int(rows[-1]["global_step"]) == config["total_timesteps"]
+    return unfinished(folder) is None
+
+
+def dirty(config):
+    """Whether a run ran a text with uncommitted changes (a run without that record: unknown)."""
+    provenance = config.get("provenance", {})
+    return provenance.get("script_dirty") is not False or bool(provenance.get("dirty"))
 
 
 def attempts(out, run):
@@ -282,9 +450,14 @@ def attempts(out, run):
     return [folder for folder in folders if same_run(read_config(folder) or {}, run)]
 
 
-def done_folder(out, run):
+def counts_as_done(folder, allow_dirty):
+    """Whether a finished folder is done for a sweep: a dirty run only with --allow-dirty."""
+    return finished(folder) and (allow_dirty or not dirty(read_config(folder)))
+
+
+def done_folder(out, run, allow_dirty=False):
     """The finished run folder of this run in out, or None."""
-    return next((folder for folder in attempts(out, run) if finished(folder)), None)
+    return next((f for f in attempts(out, run) if counts_as_done(f, allow_dirty)), None)
 
 
 def last_sps(folder):
@@ -294,18 +467,28 @@ def last_sps(folder):
         with open(folder / "progress.csv") as f:
             rows = list(csv.DictReader(f))
         return float(rows[-1]["sps"])
-    except (OSError, IndexError, KeyError, ValueError):
+    except (OSError, IndexError, KeyError, TypeError, ValueError):
         return None
 
 
-def expected_seconds(run, out):
-    """How long the run will take, at the speed of the slowest finished run in out of the same
-    env id (of any env id if there is none); None with no finished run to go by."""
-    speeds = {}  # env id: the steps per second of its finished runs
-    for folder in out.iterdir() if out.is_dir() else []:
-        config = read_config(folder)
-        if config and "provenance" in config and finished(folder) and (sps := last_sps(folder)):
-            speeds.setdefault(config["env_id"], []).append(sps)
+def add_speed(speeds, folder):
+    """Add a finished run's steps per second to speeds ({env id: [sps, ...]})."""
+    config = read_config(folder)
+    if config and "provenance" in config and finished(folder) and (sps := last_sps(folder)):
+        speeds.setdefault(config.get("env_id"), []).append(sps)
+
+
+def finished_speeds(out):
+    """{env id: the steps per second of its finished runs in out}: read once per sweep."""
+    speeds = {}
+    for folder in sorted(out.iterdir()) if out.is_dir() else []:
+        add_speed(speeds, folder)
+    return speeds
+
+
+def expected_seconds(run, speeds):
+    """How long the run will take, at the speed of the slowest finished run of the same env id
+    (of any env id if there is none); None with no finished run to go by."""
     pool = speeds.get(run.env_id) or [sps for env in speeds.values() for sps in env]
     return run.total_timesteps / min(pool) if pool else None
 
@@ -314,10 +497,11 @@ def expected_seconds(run, out):
 
 
 def git(cwd, *args):
-    """git in cwd, retried while another process holds the index lock (others commit here too)."""
+    """git in cwd, retried while another process holds one of git's locks (the index, a ref,
+    HEAD: others commit here too, and a Slurm array commits from many nodes at once)."""
     for attempt in range(10):
         proc = subprocess.run(["git", "-C", str(cwd), *args], capture_output=True, text=True)
-        if "index.lock" not in proc.stderr:
+        if proc.returncode == 0 or ".lock" not in proc.stderr:
             break
         time.sleep(0.5 * (attempt + 1))
     return proc
@@ -329,13 +513,61 @@ def git_output(*args):
     return proc.stdout.strip() if proc.returncode == 0 else None
 
 
+def project_files(script):
+    """The repository's files that a run of the script reads: the script and every module of
+    the repository it imports, and theirs in turn (sumtree.py for the PER scripts)."""
+    files, todo = set(), [f"{script}.py"]
+    while todo:
+        name = todo.pop()
+        if name in files:
+            continue
+        files.add(name)
+        for node in ast.walk(ast.parse((ROOT / name).read_text())):
+            if isinstance(node, ast.Import):
+                modules = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                modules = [node.module]
+            else:
+                continue
+            todo += [f"{m}.py" for m in modules if (ROOT / f"{m}.py").is_file()]
+    return sorted(files)
+
+
+def machine():
+    """The versions of python and the packages a run uses, and the CPU model: a run reproduces
+    on the same machine with the same versions only (another CPU rounds differently)."""
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    cpu = platform.processor() or platform.machine()
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        cpu = next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"versions": versions, "cpu": cpu}
+
+
 def script_version(script):
-    """Which text of the script a run about to start reads: the commit, the file's blob hash,
-    and whether that blob differs from the commit's (uncommitted changes, or not committed)."""
-    blob = git_output("hash-object", f"{script}.py")
-    committed = git_output("rev-parse", f"HEAD:./{script}.py")
-    return {"git_commit": git_output("rev-parse", "HEAD"), "script_blob": blob,
-            "script_dirty": blob is None or blob != committed}  # fmt: skip
+    """Which text of the script and of the files it imports a run about to start reads: the
+    commit, each file's blob hash, the files whose blob differs from the commit's (uncommitted
+    changes, or not committed), and the machine."""
+    files = project_files(script)
+    blobs = {name: git_output("hash-object", name) for name in files}
+    changed = [
+        name for name in files
+        if blobs[name] is None or blobs[name] != git_output("rev-parse", f"HEAD:./{name}")
+    ]  # fmt: skip
+    return {
+        "git_commit": git_output("rev-parse", "HEAD"),
+        "script_blob": blobs[f"{script}.py"],
+        "script_dirty": f"{script}.py" in changed,
+        "files": blobs,
+        "dirty": changed,
+    } | machine()
 
 
 def commit_run(folder):
@@ -348,11 +580,85 @@ def commit_run(folder):
     for args in (["add", "--"], ["commit", "-q", "-m", f"sweep: {folder.name}", "--"]):
         proc = git(folder, *args, *paths)
         if proc.returncode:
-            return f"git {args[0]} failed: {(proc.stderr or proc.stdout).strip()}"
+            lines = (proc.stderr or proc.stdout).strip().splitlines() or ["?"]
+            return f"git {args[0]} failed: {lines[-1]}"
     return None
 
 
+# ------------------------------------------------------------------------- the run's lock
+
+
+class Held(Exception):
+    """Another process holds the run's lock: the message says who."""
+
+
+def lock_path(out, run):
+    return out / RUNNING / f"{run.key}.lock"
+
+
+def holder_gone(holder, path):
+    """Whether the process that wrote a lock file has ended (a stale lock)."""
+    if not isinstance(holder, dict):  # unreadable: half-written, or long dead if it is old
+        return time.time() - path.stat().st_mtime > 60
+    if holder.get("slurm_job") and holder.get("host") != socket.gethostname():
+        proc = subprocess.run(["squeue", "-h", "-j", str(holder["slurm_job"])],
+                              capture_output=True, text=True)  # fmt: skip
+        return proc.returncode == 0 and not proc.stdout.strip()
+    if holder.get("host") != socket.gethostname():
+        return False  # another machine's process: nothing here can tell
+    try:
+        os.kill(int(holder["pid"]), 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, KeyError, TypeError, ValueError):
+        return False
+    return False
+
+
+def take_lock(out, run):
+    """Hold the run's lock, DIR/_running/<run key>.lock, which names this host and process;
+    a lock whose process has ended is taken over. Raises Held if another process holds it."""
+    path = lock_path(out, run)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    me = {"host": socket.gethostname(), "pid": os.getpid(), "slurm_job": os.environ.get("SLURM_JOB_ID")}  # fmt: skip
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                holder = json.loads(path.read_text())
+            except FileNotFoundError:
+                continue  # released meanwhile
+            except (OSError, ValueError):
+                holder = None
+            if holder_gone(holder, path):
+                path.unlink(missing_ok=True)
+                continue
+            who = (
+                f"{holder.get('host')} pid {holder.get('pid')}" if isinstance(holder, dict) else "?"
+            )
+            raise Held(f"{who} holds {path} (another sweep is running this run; if none is, "
+                       "remove that file)") from None  # fmt: skip
+        with os.fdopen(fd, "w") as f:
+            json.dump(me, f)
+        return path
+    raise Held(f"{path} keeps changing hands")
+
+
+def release_lock(path):
+    """Remove a lock file this process wrote."""
+    try:
+        if json.loads(path.read_text()).get("pid") == os.getpid():
+            path.unlink()
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 # ------------------------------------------------------------------------- one run
+
+
+class Refused(Exception):
+    """A run that must not start: the message says why."""
 
 
 @dataclass
@@ -362,27 +668,44 @@ class Launch:
     staging: Path  # DIR/_running/<run key>/
     provenance: dict
     proc: subprocess.Popen
+    lock: Path
 
 
-def start(run, out):
-    """Start a run that is not done, after removing every unfinished attempt at it."""
-    for folder in attempts(out, run):
-        if not finished(folder):
-            shutil.rmtree(folder)
-    staging = out / RUNNING / run.key
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    script = str(ROOT / f"{run.script}.py")
-    command = [sys.executable, script, *run.args, "--runs-dir", str(staging)]
+def start(run, out, allow_dirty=False):
+    """Start a run that is not done, after removing every attempt at it that is unfinished (or
+    dirty, for a sweep without --allow-dirty). Raises Held or Refused instead of starting."""
     provenance = script_version(run.script) | {"args": run.args}  # the text about to be read
-    with open(staging / LOG, "w") as log:
-        env = os.environ | THREAD_ENV
-        proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
-    return Launch(run, command, staging, provenance, proc)
+    if provenance["dirty"] and not allow_dirty:
+        raise Refused(f"not started: uncommitted changes in {', '.join(provenance['dirty'])}")
+    lock = take_lock(out, run)
+    try:
+        for folder in attempts(out, run):
+            if not counts_as_done(folder, allow_dirty):
+                shutil.rmtree(folder)
+        staging = out / RUNNING / run.key
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir(parents=True)
+        script = str(ROOT / f"{run.script}.py")
+        command = [sys.executable, script, *run.args, "--runs-dir", str(staging)]
+        with open(staging / LOG, "w") as log:
+            env = os.environ | THREAD_ENV
+            proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)  # fmt: skip
+    except BaseException:
+        release_lock(lock)
+        raise
+    return Launch(run, command, staging, provenance, proc, lock)
 
 
 def finish(launch, commit):
     """Wait for a run; if it finished, record its provenance and move it into DIR."""
+    try:
+        return settle(launch, commit)
+    finally:
+        release_lock(launch.lock)
+
+
+def settle(launch, commit):
+    """What finish does while it holds the run's lock."""
     code = launch.proc.wait()
     result = Result(launch.run, shlex.join(launch.command), launch.staging / LOG)
     folders = [path for path in launch.staging.iterdir() if path.is_dir()]
@@ -394,7 +717,7 @@ def finish(launch, commit):
     config["runs_dir"] = str(out)  # where the folder is about to move
     config["provenance"] = launch.provenance
     if not (same_run(config, launch.run) and finished(folder)):
-        error = "no final evaluation, or config.json lacks a flag as given (abbreviated?)"
+        error = "no final evaluation, or config.json lacks a flag as given"
         return dataclasses.replace(result, error=error)
     # Only finished runs get provenance, so that no analysis pools a run left in _running/.
     (folder / "config.json").write_text(json.dumps(config, indent=2))
@@ -402,48 +725,70 @@ def finish(launch, commit):
     final = out / folder.name
     folder.rename(final)
     launch.staging.rmdir()
-    error = commit_run(final) if commit else None
-    return dataclasses.replace(result, log=final / LOG, folder=final, error=error)
+    commit_error = commit_run(final) if commit else None
+    return dataclasses.replace(result, log=final / LOG, folder=final, commit_error=commit_error)
 
 
-def run_one(run, out, commit):
+def run_one(run, out, commit, allow_dirty=False):
     """One run from start to end: what a submitit job does."""
-    return finish(start(run, out), commit)
+    try:
+        launch = start(run, out, allow_dirty)
+    except (Held, Refused) as reason:
+        return refused_result(run, out, reason)
+    return finish(launch, commit)
+
+
+def refused_result(run, out, reason):
+    """The result of a run that did not start: skipped (another holds it) or refused."""
+    result = Result(run, "", out / RUNNING / run.key / LOG)
+    if isinstance(reason, Held):
+        return dataclasses.replace(result, skipped=str(reason))
+    return dataclasses.replace(result, error=str(reason))
 
 
 # -------------------------------------------------------------------- many runs
 
 
-def run_local(runs, out, workers, commit, report, deadline=None, note=print):
+def run_local(runs, out, workers, commit, report, deadline=None, note=print, allow_dirty=False):
     """Run the runs here, `workers` at a time, reporting each result as it comes. With a
     deadline (a time.time()), a run expected to end after it is not started: the runs not
     started are returned."""
     queue, running, later = list(runs), [], []
+    speeds = finished_speeds(out) if deadline else {}  # read once; each finished run adds its own
     try:
         while queue or running:
             while queue and len(running) < workers:
                 run = queue.pop(0)
-                seconds = expected_seconds(run, out) if deadline else None  # None: it starts
+                seconds = expected_seconds(run, speeds) if deadline else None  # None: it starts
                 if seconds and time.time() + seconds > deadline:
                     if not later:  # the others that do not fit are counted in the summary
                         left = max(deadline - time.time(), 0)
                         note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
                              f"{left / 60:.0f} min left; the summary counts any others")  # fmt: skip
                     later.append(run)
-                else:
-                    running.append(start(run, out))
+                    continue
+                try:
+                    running.append(start(run, out, allow_dirty))
+                except (Held, Refused) as reason:
+                    report(refused_result(run, out, reason))
             time.sleep(0.2)
             for launch in [launch for launch in running if launch.proc.poll() is not None]:
                 running.remove(launch)
-                report(finish(launch, commit))
+                result = finish(launch, commit)
+                if deadline and result.folder:
+                    add_speed(speeds, result.folder)
+                report(result)
     finally:
         for launch in running:  # interrupted: leave no run going on without its runner
             launch.proc.terminate()
+            launch.proc.wait()
+            release_lock(launch.lock)
     return later
 
 
 def run_submitit(runs, args, report):
-    """Submit the runs as one job array through submitit and report each result as it comes."""
+    """Submit the runs as one job array through submitit and report each result as it comes.
+    Interrupted, it cancels the jobs it submitted (or says how to)."""
     executor = submitit.AutoExecutor(folder=args.out / "_submitit", cluster=args.cluster)
     slurm = {"slurm_partition": args.partition} if args.partition else {}
     executor.update_parameters(
@@ -454,16 +799,36 @@ def run_submitit(runs, args, report):
         **slurm,
     )
     n = len(runs)
-    pending = list(zip(executor.map_array(run_one, runs, [args.out] * n, [args.commit] * n), runs))
-    while pending:
-        time.sleep(1.0)
-        for job, run in [(job, run) for job, run in pending if job.done()]:
-            pending.remove((job, run))
-            try:
-                report(job.result())
-            except Exception as error:  # the job itself failed: killed, timed out, no python
-                lines = str(error).strip().splitlines() or ["?"]
-                report(Result(run, one_run_command(run, args), job.paths.stderr, error=lines[-1]))
+    jobs = executor.map_array(run_one, runs, [args.out] * n, [args.commit] * n, [args.allow_dirty] * n)  # fmt: skip
+    pending = list(zip(jobs, runs))
+    try:
+        while pending:
+            time.sleep(1.0)
+            for job, run in [(job, run) for job, run in pending if job.done()]:
+                pending.remove((job, run))
+                try:
+                    report(job.result())
+                except Exception as error:  # the job itself failed: killed, timed out, no python
+                    lines = str(error).strip().splitlines() or ["?"]
+                    report(Result(run, one_run_command(run, args), job.paths.stderr, error=lines[-1]))  # fmt: skip
+    except KeyboardInterrupt:
+        cancel(job for job, _ in pending)
+        raise
+
+
+def cancel(jobs):
+    """Cancel submitit jobs; print what was cancelled, or how to cancel what was not."""
+    cancelled, left = [], []
+    for job in jobs:
+        try:
+            job.cancel(check=True)
+            cancelled.append(str(job.job_id))
+        except Exception:  # the scheduler refused or is unreachable
+            left.append(str(job.job_id))
+    if cancelled:
+        print(f"sweep.py: cancelled {len(cancelled)} jobs: {' '.join(cancelled)}", file=sys.stderr)
+    if left:
+        print(f"sweep.py: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}", file=sys.stderr)  # fmt: skip
 
 
 def log_tail(path, lines=15):
@@ -481,12 +846,48 @@ def describe_failure(result):
     )
 
 
+def uncommitted_files(runs):
+    """The files the runs import that have uncommitted changes."""
+    scripts = {run.script for run in runs}
+    return sorted({name for script in scripts for name in script_version(script)["dirty"]})
+
+
+def describe_attempts(out, runs, allow_dirty):
+    """A line for each folder of these runs that will not count as done: corrupt, or dirty."""
+    lines = []
+    for run in runs:
+        for folder in attempts(out, run):
+            reason = unfinished(folder)
+            if reason and not reason.startswith("unfinished"):
+                lines.append(f"not done: {folder}: {reason}; the run starts again")
+            elif not reason and dirty(read_config(folder)) and not allow_dirty:
+                lines.append(f"not done: {folder}: it ran with uncommitted changes "
+                             "(--allow-dirty counts it); the run starts again")  # fmt: skip
+    return lines
+
+
+def report_line(result):
+    """What the sweep prints as a run ends: failed, skipped, or finished (and committed?)."""
+    if result.error:
+        return describe_failure(result)
+    if result.skipped:
+        return f"skipped {result.run.name}: {result.skipped}"
+    line = f"finished {result.folder.name}"
+    return line + (f"; not committed: {result.commit_error}" if result.commit_error else "")
+
+
 def sweep(runs, args):
-    """Run what is not done yet; print a summary; the exit code: 1 if any run failed."""
-    found = {run: done_folder(args.out, run) for run in runs}
+    """Run what is not done yet; print a summary; the exit code: 1 if any run failed or was not
+    committed, 2 if a file the runs import has uncommitted changes (without --allow-dirty)."""
+    found = {run: done_folder(args.out, run, args.allow_dirty) for run in runs}
     done = [folder for folder in found.values() if folder]
     pending = [run for run, folder in found.items() if not folder]
+    if pending and not args.allow_dirty and (changed := uncommitted_files(pending)):
+        bad_input(f"uncommitted changes in {', '.join(changed)}: commit them first, or pass "
+                  "--allow-dirty (no analysis pools such runs)")  # fmt: skip
     print(f"{len(runs)} runs: {len(done)} done already, {len(pending)} to run, in {args.out}")
+    for line in describe_attempts(args.out, pending, args.allow_dirty):
+        print(line, file=sys.stderr)
     uncommitted = []
     if args.commit:  # runs that finished but whose commit failed or was cut short
         uncommitted = [(folder, error) for folder in done if (error := commit_run(folder))]
@@ -495,8 +896,7 @@ def sweep(runs, args):
 
     def report(result):
         results.append(result)
-        line = describe_failure(result) if result.error else f"finished {result.folder.name}"
-        bar.write(line, file=sys.stderr)
+        bar.write(report_line(result), file=sys.stderr)
         bar.update(1)
 
     later = []
@@ -505,10 +905,15 @@ def sweep(runs, args):
     else:
         deadline = time.time() + args.hours * 3600 if args.hours else None
         later = run_local(pending, args.out, args.workers, args.commit, report, deadline,
-                          note=lambda line: bar.write(line, file=sys.stderr))  # fmt: skip
+                          note=lambda line: bar.write(line, file=sys.stderr),
+                          allow_dirty=args.allow_dirty)  # fmt: skip
     bar.close()
     failed = [result for result in results if result.error]
-    print(f"{len(results) - len(failed)} runs finished, {len(failed)} failed")
+    skipped = [result for result in results if result.skipped]
+    uncommitted += [(r.folder, r.commit_error) for r in results if r.commit_error]
+    ran = len(results) - len(failed) - len(skipped)
+    print(f"{ran} runs finished, {len(failed)} failed"
+          + (f", {len(skipped)} skipped (held by another sweep)" if skipped else ""))  # fmt: skip
     if later:
         tasks = Counter(run.env_id for run in later)
         counts = ", ".join(f"{env_id} {n}" for env_id, n in tasks.items())
@@ -517,8 +922,10 @@ def sweep(runs, args):
     for result in failed:
         print(f"  failed: {result.run.name}: {result.error}")
         print(f"    command: {result.command}\n    log: {result.log}")
+    for result in skipped:
+        print(f"  skipped: {result.run.name}: {result.skipped}")
     for folder, error in uncommitted:
-        print(f"  not committed: {folder}: {error}")
+        print(f"  not committed (the run is kept): {folder}: {error}")
     return 1 if failed or uncommitted else 0
 
 

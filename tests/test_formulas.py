@@ -5,7 +5,7 @@ truncated, one terminated, asymmetric action bounds), in-process, with tests/ste
 a copy of its state before every step. For each step the test redoes the step with plain tensor
 arithmetic from the copy before it and compares with the copy after it:
 
-* acting: the OU noise (x <- x - theta x + sigma N(0, 1)), its scaling by half the action range,
+* acting: uniformly random actions for the first --random-steps steps, then the OU noise (x <- x - theta x + sigma N(0, 1)), its scaling by half the action range,
   the clipping to the bounds, the reset at an episode's end;
 * storing: obs, action, reward, next_obs and `terminated` (never `truncated`) in slot `pos`;
 * when learning starts, and one update per step after it;
@@ -45,7 +45,7 @@ SCRIPTS = [Path(p) for p in os.environ.get("DDPG_SCRIPTS", "").split(",") if p] 
 
 ARGS = [
     "--env-id", tiny_env.SKEWED_ENV_ID, "--seed", "3", "--total-timesteps", "48",
-    "--learning-starts", "12", "--batch-size", "6", "--buffer-size", "20", "--eval-every", "16",
+    "--learning-starts", "12", "--random-steps", "5", "--batch-size", "6", "--buffer-size", "20", "--eval-every", "16",
     "--eval-episodes", "2", "--ou-theta", "0.3", "--ou-sigma", "0.8", "--gamma", "0.9",
     "--tau", "0.05", "--actor-lr", "0.003", "--critic-lr", "0.002", "--critic-l2", "0.05",
     "--threads", "1", "--no-capture-video", "--no-save-model",
@@ -104,26 +104,22 @@ def differing_values(actual, expected, rtol, atol, shown=4):
     return "".join(f"\n  at {i}: expected {expected[i]:.8g}, got {actual[i]:.8g}" for i in first)
 
 
-def adam(params, grads, state, lr, weight_decay):
-    """Adam's step (Kingma and Ba 2015, torch's form), weight decay added to the gradient.
-
-    Returns the new parameters and the new (exp_avg, exp_avg_sq, step) per parameter."""
-    (b1, b2), new_params, new_state = ADAM_BETAS, [], []
+def adam_moments(params, grads, state, weight_decay):
+    """Adam's moments after one step (Kingma and Ba 2015, torch's form), weight decay added to
+    the gradient: (exp_avg, exp_avg_sq, step) per parameter."""
+    (b1, b2), moments = ADAM_BETAS, []
     for i, (p, g) in enumerate(zip(params, grads)):
         g = g + weight_decay * p
         old = state.get(i, {})
         m = b1 * old.get("exp_avg", torch.zeros_like(p)) + (1 - b1) * g
         v = b2 * old.get("exp_avg_sq", torch.zeros_like(p)) + (1 - b2) * g * g
-        step = int(old["step"]) + 1 if old else 1
-        m_hat, v_hat = m / (1 - b1**step), v / (1 - b2**step)
-        new_params.append(p - lr * m_hat / (v_hat.sqrt() + ADAM_EPS))
-        new_state.append((m, v, step))
-    return new_params, new_state
+        moments.append((m, v, int(old["step"]) + 1 if old else 1))
+    return moments
 
 
 def check_adam(name, before_params, grads, before_state, after_params, after_state, lr, wd):
-    expected, moments = adam(before_params, grads, before_state["state"], lr, wd)
-    for i, (p, e, (m, v, step)) in enumerate(zip(after_params, expected, moments)):
+    moments = adam_moments(before_params, grads, before_state["state"], wd)
+    for i, (p, (m, v, step)) in enumerate(zip(after_params, moments)):
         got = after_state["state"][i]
         assert int(got["step"]) == step, f"{name} parameter {i}: Adam step count"
         close(got["exp_avg"], m, f"{name} parameter {i}: Adam's first moment (the gradient)")
@@ -134,6 +130,11 @@ def check_adam(name, before_params, grads, before_state, after_params, after_sta
             rtol=1e-4,
             atol=1e-10,
         )
+        # The step from the moments Adam holds: where the L2 term nearly cancels the gradient,
+        # m / sqrt(v) amplifies float32 rounding of the gradient, which the checks above bound.
+        m_hat = got["exp_avg"] / (1 - ADAM_BETAS[0] ** step)
+        v_hat = got["exp_avg_sq"] / (1 - ADAM_BETAS[1] ** step)
+        e = before_params[i] - lr * m_hat / (v_hat.sqrt() + ADAM_EPS)
         close(p, e, f"{name} parameter {i} after Adam's step", rtol=1e-5, atol=1e-7)
 
 
@@ -157,21 +158,36 @@ def sampling_probabilities(rb, kind, args):
     return priorities / priorities.sum()
 
 
+def random_actions(low, high, seed, n):
+    """The first n draws of a Box over [low, high] seeded with seed: the warm-up actions."""
+    box = gym.spaces.Box(float(low), float(high), shape=(1,), dtype=np.float32)
+    box.seed(seed)
+    return [box.sample() for _ in range(n)]
+
+
 def redo_step(before, after, kind, record):
     """Redo one step from `before`; assert that `after` holds its results. Appends what the
     step's update logged (by hand) to record."""
     args, step = before["args"], before["step"]
     low, high = (np.asarray(b, dtype=np.float64) for b in tiny_env.SKEWED_BOUNDS)
 
-    # Act: x <- x - theta x + sigma N(0, 1) with the noise's own generator, scaled by half the
-    # action range, added to the deterministic action, clipped to the bounds.
-    rng = copy.deepcopy(before["noise"].rng)
-    x = before["noise"].state - args.ou_theta * before["noise"].state
-    x = x + args.ou_sigma * rng.normal(size=before["noise"].size)
-    with torch.no_grad():
-        mu = before["actor"](to_tensor(before["obs"])).numpy().astype(np.float64)
-    action = np.clip(mu + (high - low) / 2 * x, low, high)
-    close(after["action"], action, f"step {step}: the action (policy + scaled OU noise, clipped)")
+    if step < args.random_steps:
+        # Warm-up: the action space's own draw (seeded with --seed), and the OU noise rests.
+        x = before["noise"].state
+        action = random_actions(low, high, args.seed, args.random_steps)[step]
+        close(after["action"], action, f"step {step}: the warm-up action (uniform, --random-steps)")
+    else:
+        # Act: x <- x - theta x + sigma N(0, 1) with the noise's own generator, scaled by half
+        # the action range, added to the deterministic action, clipped to the bounds.
+        rng = copy.deepcopy(before["noise"].rng)
+        x = before["noise"].state - args.ou_theta * before["noise"].state
+        x = x + args.ou_sigma * rng.normal(size=before["noise"].size)
+        with torch.no_grad():
+            mu = before["actor"](to_tensor(before["obs"])).numpy().astype(np.float64)
+        action = np.clip(mu + (high - low) / 2 * x, low, high)
+        close(
+            after["action"], action, f"step {step}: the action (policy + scaled OU noise, clipped)"
+        )
     ended = bool(after["terminated"] or after["truncated"])
     close(after["noise"].state, np.zeros_like(x) if ended else x, f"step {step}: the OU state")
 

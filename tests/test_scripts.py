@@ -52,6 +52,7 @@ COMMON_DEFAULTS = {
     "tau": 0.01,
     "actor_lr": 1e-4,
     "critic_lr": 1e-3,
+    "random_steps": 0,  # the paper's runs: the policy acts from the first step
 }
 PER_DEFAULTS = {
     RANK: {"alpha": 0.7, "beta0": 0.5},
@@ -59,7 +60,7 @@ PER_DEFAULTS = {
     UNIFORM: {},
 }
 COMMON_FLAGS = [
-    "--env-id", "--seed", "--total-timesteps", "--learning-starts", "--buffer-size",
+    "--env-id", "--seed", "--total-timesteps", "--learning-starts", "--random-steps", "--buffer-size",
     "--batch-size", "--gamma", "--tau", "--actor-lr", "--critic-lr", "--eval-every",
     "--eval-episodes", "--capture-video", "--no-capture-video", "--save-model",
     "--no-save-model", "--cuda", "--no-cuda", "--torch-deterministic", "--runs-dir", "--threads",
@@ -372,6 +373,8 @@ def test_help_lists_every_flag_with_its_default(script, help_results):
         shown = numbers_in(chunk)
         assert any(math.isclose(x, value, rel_tol=1e-12) for x in shown), (name, value, chunk)
     assert not (run.cwd / "runs").exists()
+    # theta = 1 removes the memory of the OU process: x = sigma N(0, 1), Tianshou's and TD3's noise
+    assert "independent Gaussian" in " ".join(help_chunk(run.stdout, "--ou-theta").split())
 
 
 # --------------------------------------------------------------------------- OUNoise
@@ -472,6 +475,7 @@ COMMON_BAD = {
     ),
     "gamma-above-one": (["--gamma", "1.5"], ["gamma"]),
     "total-timesteps-zero": (["--total-timesteps", "0"], ["total-timesteps", "total_timesteps"]),
+    "random-steps-negative": (["--random-steps", "-1"], ["random-steps"]),
     "unparseable-batch-size": (["--batch-size", "abc"], ["batch-size", "batch_size"]),
 }
 PER_BAD = {

@@ -9,6 +9,7 @@
 """
 
 import csv
+import importlib.metadata
 import importlib.util
 import json
 import os
@@ -83,7 +84,7 @@ def test_parse_seeds():
 
 
 def test_paper_preset():
-    runs = sweep.paper_runs()
+    runs = sweep.preset_runs("paper")
     pendulum, mujoco = runs[:60], runs[60:]
     assert len(runs) == 105 and len(set(runs)) == 105
     assert {run.env_id for run in pendulum} == {"InvertedPendulum-v5", "InvertedDoublePendulum-v5"}
@@ -121,6 +122,31 @@ def test_same_run(recorded, values, same):
     assert sweep.same_run({k: v for k, v in cfg.items() if k != "provenance"}, run) is False
 
 
+def test_project_files_follow_the_imports():
+    assert sweep.project_files("ddpg_uniform") == ["ddpg_uniform.py"]
+    for script in ["ddpg_per_proportional", "ddpg_per_rank"]:
+        assert sweep.project_files(script) == [f"{script}.py", "sumtree.py"]
+
+
+def test_an_uncommitted_sumtree_makes_a_per_run_dirty(tmp_path, monkeypatch):
+    repo = make_repo(tmp_path / "repo")
+    for name in ["ddpg_per_rank.py", "sumtree.py"]:
+        shutil.copy(REPO / name, repo / name)
+    git(repo, "add", ".")
+    git(repo, "commit", "-q", "-m", "PER")
+    monkeypatch.setattr(sweep, "ROOT", repo)
+    clean = sweep.script_version("ddpg_per_rank")
+    assert clean["dirty"] == [] and clean["script_dirty"] is False
+    assert clean["files"]["sumtree.py"] == git(repo, "rev-parse", "HEAD:sumtree.py")
+    (repo / "sumtree.py").write_text((repo / "sumtree.py").read_text() + "# changed\n")
+    changed = sweep.script_version("ddpg_per_rank")
+    assert changed["dirty"] == ["sumtree.py"] and changed["script_dirty"] is False
+    assert changed["files"]["sumtree.py"] == git(repo, "hash-object", "sumtree.py")
+    assert sweep.dirty({"provenance": changed}) and not sweep.dirty({"provenance": clean})
+    assert sweep.uncommitted_files([sweep.Run("ddpg_per_rank", "E", 1, 1)]) == ["sumtree.py"]
+    assert sweep.uncommitted_files([sweep.Run("ddpg_uniform", "E", 1, 1)]) == []
+
+
 def test_same_run_boolean_flags():
     run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ("--save-model",))
     args = run.args
@@ -144,18 +170,22 @@ def finished_run(out, name, env_id, sps, total=200, provenance=True, last=None):
 def test_expected_seconds_from_the_slowest_finished_run_of_the_task(tmp_path):
     out = tmp_path / "out"
     hopper = sweep.Run("ddpg_uniform", "Hopper-v5", 1, 3000, ())
-    assert sweep.expected_seconds(hopper, out) is None  # no folder at all
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(out)) is None  # no folder at all
     finished_run(out, "a", "Pendulum-v1", sps=20)
     finished_run(out, "b", "Pendulum-v1", sps=10)  # the slowest
     finished_run(out, "c", "Hopper-v5", sps=1, provenance=False)  # not a sweep's finished run
     finished_run(out, "d", "Hopper-v5", sps=1, last=100)  # cut short
     (out / sweep.RUNNING).mkdir()
-    assert sweep.expected_seconds(hopper, out) == 300  # no Hopper run: the slowest of any task
+    assert (
+        sweep.expected_seconds(hopper, sweep.finished_speeds(out)) == 300
+    )  # no Hopper run: the slowest of any task
     finished_run(out, "e", "Hopper-v5", sps=100)
     finished_run(out, "f", "Hopper-v5", sps=50)
-    assert sweep.expected_seconds(hopper, out) == 60  # 3000 steps at Hopper's slowest, 50
+    assert (
+        sweep.expected_seconds(hopper, sweep.finished_speeds(out)) == 60
+    )  # 3000 steps at Hopper's slowest, 50
     pendulum = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 500, ())
-    assert sweep.expected_seconds(pendulum, out) == 50
+    assert sweep.expected_seconds(pendulum, sweep.finished_speeds(out)) == 50
 
 
 def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch, tmp_path):
@@ -170,15 +200,17 @@ def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch
         def poll(self):
             return 0
 
-    monkeypatch.setattr(sweep, "expected_seconds", lambda run, out: seconds[run.env_id])
-    monkeypatch.setattr(sweep, "start", lambda run, out: started.append(run.env_id) or Done(run))
-    monkeypatch.setattr(sweep, "finish", lambda launch, commit: launch.run)
+    monkeypatch.setattr(sweep, "expected_seconds", lambda run, speeds: seconds[run.env_id])
+    monkeypatch.setattr(
+        sweep, "start", lambda run, out, dirty: started.append(run.env_id) or Done(run)
+    )
+    monkeypatch.setattr(sweep, "finish", lambda launch, commit: sweep.Result(launch.run, "", None))
     reported = []
     deadline = sweep.time.time() + 1800
     later = sweep.run_local(runs, tmp_path, 2, False, reported.append, deadline, notes.append)
     assert started == ["Short", "New"]  # New: no finished run to estimate it by, so it starts
     assert [run.env_id for run in later] == ["Long", "Mid"]
-    assert [run.env_id for run in reported] == ["Short", "New"]
+    assert [result.run.env_id for result in reported] == ["Short", "New"]
     assert len(notes) == 1 and notes[0].startswith("not started: Long__ddpg_uniform__1: about 60 min, 3")  # fmt: skip
     started.clear()
     assert sweep.run_local(runs, tmp_path, 2, False, reported.append) == []  # no deadline
@@ -243,10 +275,10 @@ def test_bad_input_as_a_program(tmp_path):
 # ------------------------------------------------------------------------ real runs
 
 
-def slurm_task(repo, task_id):
+def slurm_task(repo, task_id, *options):
     """What a Slurm array task does: line task_id of the printed commands, via slurm.sbatch."""
-    out, commands = repo / "sweep" / "runs", repo / "commands.txt"
-    proc = run_sweep(repo, out, *GRID, "--seeds", "1-3", "--print-commands", "--", *TINY)
+    out, commands = repo / "sweep" / "runs", repo / f"commands-{task_id}.txt"
+    proc = run_sweep(repo, out, *GRID, "--seeds", "1-3", *options, "--print-commands", "--", *TINY)
     commands.write_text(proc.stdout)
     env = ENV | {"SLURM_ARRAY_TASK_ID": str(task_id)}
     command = ["bash", str(repo / "sweep" / "slurm.sbatch"), str(commands)]
@@ -259,7 +291,8 @@ def sweeps(tmp_path_factory):
 
     * first: CartPole-v1 seed 1 fails, then Pendulum-v1 seed 1 finishes; with --commit, and with
       someone else's change staged in the same repository;
-    * slurm: the Slurm array task 2 of three, with ddpg_uniform.py changed and not committed;
+    * slurm: the Slurm array task 2 of three, with ddpg_uniform.py changed and not committed,
+      and --allow-dirty; refused: task 3 of the same array without it;
     * submitit: one run through submitit's local executor.
     """
     repo = make_repo(tmp_path_factory.mktemp("repo"))
@@ -272,7 +305,8 @@ def sweeps(tmp_path_factory):
     jobs = {
         "first": lambda: run_sweep(repo, repo / "sweep" / "runs", *first, "--workers", "1",
                                    "--commit", "--", *TINY),
-        "slurm": lambda: slurm_task(dirty, 2),
+        "slurm": lambda: slurm_task(dirty, 2, "--allow-dirty"),
+        "refused": lambda: slurm_task(dirty, 3),
         "submitit": lambda: run_sweep(repo, repo / "sweep" / "submitit", *GRID, "--seeds", "4",
                                       "--submitit", "--cluster", "local", "--", *TINY),
     }  # fmt: skip
@@ -314,9 +348,23 @@ def test_provenance(sweeps):
     assert provenance["git_commit"] == git(repo, "rev-parse", "HEAD~1")  # before its own commit
     assert git(repo, "rev-parse", "HEAD~1:ddpg_uniform.py") == provenance["script_blob"]
     assert git(repo, "hash-object", "ddpg_uniform.py") == provenance["script_blob"]
-    assert provenance["script_dirty"] is False
+    assert provenance["script_dirty"] is False and provenance["dirty"] == []
+    assert provenance["files"] == {"ddpg_uniform.py": provenance["script_blob"]}  # no import
+    versions = provenance["versions"]
+    assert set(versions) == {"python", "torch", "numpy", "numba", "gymnasium", "mujoco"}
+    assert versions["torch"] == importlib.metadata.version("torch") and provenance["cpu"]
     assert provenance["args"] == ["--env-id", "Pendulum-v1", "--seed", "1",
                                   "--total-timesteps", "200", *TINY, "--threads", "1"]  # fmt: skip
+
+
+def test_a_changed_script_is_refused_without_allow_dirty(sweeps):
+    proc = sweeps["refused"]
+    assert proc.returncode == 2
+    last = proc.stderr.splitlines()[-1]  # after the command line that slurm.sbatch echoes
+    assert last == "sweep.py: error: uncommitted changes in ddpg_uniform.py: commit them first, or pass --allow-dirty (no analysis pools such runs)"  # fmt: skip
+    assert not [
+        f for f in run_folders(sweeps["dirty"] / "sweep" / "runs") if config(f)["seed"] == 3
+    ]
 
 
 def test_provenance_of_a_changed_script_in_a_slurm_array_task(sweeps):
@@ -328,7 +376,10 @@ def test_provenance_of_a_changed_script_in_a_slurm_array_task(sweeps):
     assert provenance["git_commit"] == git(repo, "rev-parse", "HEAD")
     assert provenance["script_blob"] == git(repo, "hash-object", "ddpg_uniform.py")
     assert provenance["script_blob"] != git(repo, "rev-parse", "HEAD:ddpg_uniform.py")
-    assert provenance["script_dirty"] is True
+    assert provenance["script_dirty"] is True and provenance["dirty"] == ["ddpg_uniform.py"]
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 2, 200, tuple(TINY))
+    assert sweep.done_folder(folder.parent, run, allow_dirty=True) == folder
+    assert sweep.done_folder(folder.parent, run) is None  # a sweep without the flag reruns it
 
 
 def test_commit_takes_the_run_files_only(sweeps):
@@ -383,7 +434,7 @@ def test_hours_leaves_the_runs_that_would_end_too_late(sweeps, tmp_path):
     shutil.copytree(sweeps["repo"] / "sweep" / "runs", out)  # seed 1 done, at its logged speed
     # 1e-9 h (3.6 us) is shorter than any run. 0.0001 h (0.36 s) was not: the tiny run logs
     # about 520 steps per second on an idle machine, and at over 555 its 200 steps fit.
-    proc = run_sweep(REPO, out, *GRID, "--seeds", "1-2", "--hours", "1e-9", "--", *TINY)
+    proc = run_sweep(sweeps["repo"], out, *GRID, "--seeds", "1-2", "--hours", "1e-9", "--", *TINY)
     assert proc.returncode == 0, proc.stderr
     assert "not started: Pendulum-v1__ddpg_uniform__2: about " in proc.stderr
     assert "0 runs finished, 0 failed\n1 runs not started (Pendulum-v1 1): they would end after --hours 1e-09" in proc.stdout  # fmt: skip
