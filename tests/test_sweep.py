@@ -17,6 +17,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -252,6 +253,12 @@ BAD_INPUT = {
     "hours 0": ONE + ["--total-timesteps", "100", "--hours", "0"],
     "hours nan": ONE + ["--total-timesteps", "100", "--hours", "nan"],
     "hours with submitit": ONE + ["--total-timesteps", "100", "--hours", "1", "--submitit"],
+    "abbreviated flag": ONE + ["--total-timesteps", "100", "--", "--eval-ev", "5"],
+    "flag of another script": ONE
+    + ["--total-timesteps", "100", "--scripts", "ddpg_uniform", "--", "--alpha", "0.5"],
+    "value of the wrong type": ONE + ["--total-timesteps", "100", "--", "--batch-size", "0.5"],
+    "switch given a value": ONE + ["--total-timesteps", "100", "--", "--save-model", "no"],
+    "preset with an unknown script": ["--preset", "quick", "--scripts", "ddpg_foo"],
 }
 
 
@@ -457,3 +464,248 @@ def test_resume_skips_the_done_and_reruns_the_rest(resumed):
     assert sweep.done_folder(out, sweep.Run("ddpg_uniform", "Pendulum-v1", 2, 200, respelled))
     fewer = sweep.Run("ddpg_uniform", "Pendulum-v1", 2, 200, tuple(TINY[:4]))
     assert sweep.done_folder(out, fewer) is None  # the run asked for --eval-episodes too
+
+
+FLAG_ERRORS = {
+    "--eval-ev 5": "--eval-ev is not a flag of the script (no abbreviations) for ddpg_uniform.py",
+    "--alpha 0.5": "--alpha is not a flag of the script (no abbreviations) for ddpg_uniform.py",
+    "--batch-size 0.5": "--batch-size 0.5: not an int for ddpg_uniform.py",
+    "--tau": "--tau needs a value for ddpg_uniform.py",
+    "--save-model=yes": "--save-model is a switch: give --save-model or --no-save-model, without a value for ddpg_uniform.py",
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("flags", FLAG_ERRORS)
+def test_flags_are_checked_against_the_script_before_any_run(flags, tmp_path, capsys):
+    argv = ["--out", str(tmp_path / "out"), *GRID, "--seeds", "1", "--", *flags.split()]
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(argv)
+    assert exit_info.value.code == 2 and not (tmp_path / "out").exists()
+    assert capsys.readouterr().err == f"sweep.py: error: the flags after --: {FLAG_ERRORS[flags]}\n"
+
+
+def test_flags_each_script_takes_pass(tmp_path):
+    fields = sweep.script_fields("ddpg_per_rank")
+    assert fields["alpha"] == "float" and fields["save_model"] == "bool"
+    assert fields["random_steps"] == "int"
+    good = ["--alpha", "0.5", "--no-save-model", "--eval-every=100", "--tau", "1e-3"]
+    assert sweep.flag_error(good, fields) is None
+    for name in sweep.PRESETS:  # every preset's flags are flags of its scripts
+        assert sweep.checked(sweep.preset_runs(name))
+
+
+def test_presets():
+    sizes = {"paper": 105, "quick": 10, "field": 45, "no-l2": 15, "sensitivity": 165}
+    assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
+    for name in sweep.PRESETS:
+        runs = sweep.preset_runs(name)
+        assert len(set(runs)) == len(runs), name
+    uniform = sweep.preset_runs("field", ["ddpg_uniform"])
+    assert len(uniform) == 15 and {run.script for run in uniform} == {"ddpg_uniform"}
+    flags = sweep.flag_values(list(uniform[0].extra))
+    assert flags == {"buffer_size": "1000000", "batch_size": "256", "actor_lr": "1e-3",
+                     "critic_lr": "1e-3", "tau": "0.005", "critic_l2": "0", "ou_theta": "1",
+                     "ou_sigma": "0.1", "random_steps": "25000", "learning_starts": "25000",
+                     "eval_every": "5000"}  # fmt: skip
+    settings = Counter(
+        tuple(f for f in run.extra if f not in ("--eval-every", "1000", "5000"))
+        for run in sweep.preset_runs("sensitivity")
+    )
+    assert settings[()] == 15  # Hopper's default point at 100,000 steps
+    assert len(settings) == 6 and set(settings.values()) == {15, 30}
+
+
+def test_out_naming_a_file_is_bad_input(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["--out", str(tmp_path / "file"), *GRID, "--seeds", "1"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == f"sweep.py: error: --out {tmp_path / 'file'}: not a folder\n"
+
+
+CORRUPT_EVALS = {
+    "empty last global_step": ("global_step,eval_return_mean\n100,1.0\n,2.0\n", "eval.csv's last row is incomplete"),
+    "a float step": ("global_step,eval_return_mean\n200.0,1.0\n", "eval.csv's last global_step is '200.0', not a step"),
+    "no global_step column": ("step,eval_return_mean\n200,1.0\n", "eval.csv has no global_step column"),
+    "half-written last row": ("global_step,eval_return_mean,eval_return_std\n200,10\n", "eval.csv's last row is incomplete"),
+    "not utf-8": (b"\xff\xfe\x00", "eval.csv cannot be read"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CORRUPT_EVALS)
+def test_a_corrupt_run_folder_is_not_done_and_named(case, tmp_path):
+    text, reason = CORRUPT_EVALS[case]
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ())
+    folder = tmp_path / f"{run.name}__1"
+    folder.mkdir()
+    (folder / "config.json").write_text(json.dumps(fake_config(run.args)))
+    write = (folder / "eval.csv").write_bytes if isinstance(text, bytes) else (folder / "eval.csv").write_text  # fmt: skip
+    write(text)
+    assert sweep.unfinished(folder).startswith("corrupt: " + reason)
+    assert sweep.done_folder(tmp_path, run) is None
+    (line,) = sweep.describe_attempts(tmp_path, [run], allow_dirty=False)
+    assert line.startswith(f"not done: {folder}: corrupt: {reason}") and line.endswith(
+        "starts again"
+    )
+    assert sweep.expected_seconds(run, sweep.finished_speeds(tmp_path)) is None
+
+
+def test_corrupt_config_and_unfinished_runs(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "config.json").write_text('["not", "an", "object"]')
+    assert sweep.unfinished(folder) == "corrupt: config.json is missing or not a JSON object"
+    (folder / "config.json").write_text(json.dumps({"total_timesteps": "200"}))
+    assert sweep.unfinished(folder).startswith("corrupt: config.json's total_timesteps is '200'")
+    (folder / "config.json").write_text(json.dumps({"total_timesteps": 200}))
+    (folder / "eval.csv").write_text("global_step,eval_return_mean\n100,1.0\n")
+    assert sweep.unfinished(folder) == "unfinished: eval.csv reaches step 100 of 200"
+    (folder / "eval.csv").write_text("global_step,eval_return_mean\n100,1.0\n200,2.5\n")
+    assert sweep.unfinished(folder) is None and sweep.finished(folder)
+
+
+def test_expected_seconds_reads_the_finished_runs_once_per_sweep(monkeypatch, tmp_path):
+    calls = []
+    real = sweep.finished_speeds
+    monkeypatch.setattr(sweep, "finished_speeds", lambda out: calls.append(out) or real(out))
+    monkeypatch.setattr(sweep, "start", lambda run, out, dirty: None)
+    finished_run(tmp_path, "a", "Slow", sps=1)
+    runs = [sweep.Run("ddpg_uniform", "Slow", seed, 10_000, ()) for seed in range(5)]
+    later = sweep.run_local(runs, tmp_path, 1, False, print, sweep.time.time() + 60, print)
+    assert len(later) == 5 and calls == [tmp_path]
+
+
+# ----------------------------------------------------------------------- the run's lock
+
+
+@pytest.fixture
+def sleeper():
+    """A live process of this host, to stand for another sweep that holds a lock."""
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+def write_lock(out, run, **holder):
+    path = sweep.lock_path(out, run)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(holder))
+    return path
+
+
+def test_a_held_run_is_skipped_and_its_files_left_alone(sweeps, sleeper):
+    repo = sweeps["repo"]
+    out = repo / "sweep" / "held"
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 7, 200, tuple(TINY))
+    lock = write_lock(out, run, host=sweep.socket.gethostname(), pid=sleeper.pid)
+    staging = out / sweep.RUNNING / run.key
+    (staging / "Pendulum-v1__ddpg_uniform__7__1").mkdir(parents=True)  # the other sweep's run
+    proc = run_sweep(repo, out, *GRID, "--seeds", "7", "--", *TINY)
+    assert proc.returncode == 0, proc.stderr
+    assert f"skipped Pendulum-v1__ddpg_uniform__7: {socket_name()} pid {sleeper.pid} holds {lock}" in proc.stderr  # fmt: skip
+    assert "0 runs finished, 0 failed, 1 skipped (held by another sweep)" in proc.stdout
+    assert (staging / "Pendulum-v1__ddpg_uniform__7__1").is_dir() and lock.exists()
+
+
+def socket_name():
+    return sweep.socket.gethostname()
+
+
+def test_locks(tmp_path, sleeper):
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ())
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)  # fmt: skip
+    write_lock(tmp_path, run, host=socket_name(), pid=int(dead.stdout))  # its process has ended
+    path = sweep.take_lock(tmp_path, run)  # stale: taken over
+    assert json.loads(path.read_text())["pid"] == os.getpid()
+    with pytest.raises(sweep.Held, match=f"pid {os.getpid()} holds"):
+        sweep.take_lock(tmp_path, run)  # held, if only by this very process
+    sweep.release_lock(path)
+    assert not path.exists()
+    write_lock(tmp_path, run, host="another-host", pid=os.getpid())
+    with pytest.raises(sweep.Held, match="another-host pid"):  # nothing here can tell: held
+        sweep.take_lock(tmp_path, run)
+    write_lock(tmp_path, run, host=socket_name(), pid=sleeper.pid)
+    with pytest.raises(sweep.Held):
+        sweep.take_lock(tmp_path, run)
+    sweep.release_lock(path)  # not this process's lock: left alone
+    assert path.exists()
+
+
+def test_no_lock_is_left_after_a_sweep(sweeps):
+    out = sweeps["repo"] / "sweep" / "runs"
+    assert not list((out / sweep.RUNNING).glob("*.lock"))
+
+
+def test_interrupted_submitit_sweep_cancels_its_jobs(monkeypatch, tmp_path, capsys):
+    class Job:
+        def __init__(self, job_id, refuses=False):
+            self.job_id, self.refuses, self.cancelled = job_id, refuses, False
+
+        def done(self):
+            return False
+
+        def cancel(self, check=True):
+            if self.refuses:
+                raise RuntimeError("scancel: error")
+            self.cancelled = True
+
+    jobs = [Job("11_0"), Job("11_1"), Job("11_2", refuses=True)]
+
+    class Executor:
+        def __init__(self, folder, cluster):
+            pass
+
+        def update_parameters(self, **parameters):
+            pass
+
+        def map_array(self, function, *columns):
+            return jobs
+
+    def interrupt(seconds):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep.submitit, "AutoExecutor", Executor)
+    monkeypatch.setattr(sweep.time, "sleep", interrupt)
+    args, runs = sweep.parse_args(["--out", str(tmp_path), *GRID, "--seeds", "1-3", "--submitit"])
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_submitit(runs, args, print)
+    assert [job.cancelled for job in jobs] == [True, True, False]
+    err = capsys.readouterr().err
+    assert "sweep.py: cancelled 2 jobs: 11_0 11_1\n" in err
+    assert "sweep.py: could not cancel 1 jobs; cancel them with: scancel 11_2\n" in err
+
+
+# ------------------------------------------------------------------------------ git
+
+
+def test_git_is_retried_on_any_lock(monkeypatch):
+    messages = [
+        "fatal: Unable to create '/r/.git/index.lock': File exists.",
+        "error: cannot lock ref 'refs/heads/main': Unable to create '/r/.git/refs/heads/main.lock': File exists.",
+        "",
+    ]  # fmt: skip
+    calls = []
+
+    def run(command, **kwargs):
+        calls.append(command)
+        message = messages[len(calls) - 1]
+        return subprocess.CompletedProcess(command, 1 if message else 0, "", message)
+
+    monkeypatch.setattr(sweep.subprocess, "run", run)
+    monkeypatch.setattr(sweep.time, "sleep", lambda seconds: None)
+    assert sweep.git(Path("."), "commit").returncode == 0 and len(calls) == 3
+    calls.clear()
+    messages[0] = "fatal: not a git repository"
+    assert sweep.git(Path("."), "commit").returncode == 1 and len(calls) == 1  # no lock: no retry
+
+
+def test_a_failed_commit_keeps_the_run_and_is_reported_apart(sweeps, tmp_path):
+    out = tmp_path / "outside"  # not in the repository: git cannot commit the run there
+    proc = run_sweep(sweeps["repo"], out, *GRID, "--seeds", "5", "--commit", "--", *TINY)
+    assert proc.returncode == 1
+    (folder,) = run_folders(out)
+    assert sweep.finished(folder)
+    assert "1 runs finished, 0 failed\n" in proc.stdout and "FAILED" not in proc.stderr
+    assert f"  not committed (the run is kept): {folder}: git " in proc.stdout
+    assert f"finished {folder.name}; not committed: git " in proc.stderr
