@@ -2,27 +2,34 @@
 
     python sweep/sweep.py --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
         -- --eval-every 5000                    # the flags after -- go to every script as they are
+    python sweep/sweep.py --preset quick                         # 10 runs, about 20 min, analysed
     python sweep/sweep.py --preset paper --workers 2 --commit    # the paper's grid: 105 runs
     python sweep/sweep.py --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
     python sweep/sweep.py --preset paper --submitit --partition cpu          # Slurm via submitit
 
-`--help` lists the options; sweep/README.md explains them with examples.
+`--help` lists the options and the presets; sweep/README.md explains them with examples.
 
 Each run is a subprocess of its script with one thread (`--threads 1`, OMP_NUM_THREADS=1,
 MKL_NUM_THREADS=1) and MUJOCO_GL=egl, `--workers` of them at a time. The runs go seed by seed,
 within a seed task by task and script by script, so that a sweep stopped halfway holds comparable
-data for every variant; the preset runs its short pendulum tasks first.
+data for every variant; a preset runs its groups in turn (the paper's short pendulum tasks first).
 
 A run is identified by its script and the flags the sweep passes to it: env id, seed, total steps,
-the flags after --, and --threads 1. It runs in DIR/_running/<run>/, its log beside its run folder.
-Once it has written its final evaluation, the runner adds "provenance" to its config.json (the git
-commit, the script's blob hash and whether that differs from the commit's, all taken at launch,
-and the flags) and moves the run folder into DIR, with the log inside. So DIR holds finished runs
-only. A sweep started again skips the runs it finds finished in DIR and starts every other run from
-scratch, after removing what earlier attempts at it left in DIR and in DIR/_running/. A failed run
-is reported at once and the sweep goes on; the exit code is 1 if any run failed, 2 on bad input.
-With --hours H, a run starts only if the speed of the finished runs in DIR says it will end
-within H hours: a run cut short starts again from scratch, so its time would be lost.
+the flags after --, and --threads 1; the flags are checked against each script's Args before the
+first run starts. A run holds a lock (DIR/_running/<run>.lock, naming its host and process) while
+it runs in DIR/_running/<run>/, its log beside its run folder. Once it has written its final
+evaluation, the runner adds "provenance" to its config.json (the git commit; the blob of the
+script and of every repository file it imports, and which of them had uncommitted changes; the
+versions of python and the packages; the CPU model; all taken at launch; and the flags) and moves
+the run folder into DIR, with the log inside. So DIR holds finished runs only. A sweep refuses to
+start while a file its runs import has uncommitted changes, unless --allow-dirty is given, and a
+run made with such changes counts as done only for a sweep with --allow-dirty. A sweep started
+again skips the runs it finds done in DIR and starts every other run from scratch, after
+removing what earlier attempts at it left in DIR and in DIR/_running/; a run another sweep holds
+is skipped. A failed run is reported at once and the sweep goes on; the exit code is 1 if any
+run failed or could not be committed, 2 on bad input. With --hours H, a run starts only if the
+speed of the finished runs in DIR says it will end within H hours: a run cut short starts again
+from scratch, so its time would be lost.
 """
 
 import argparse
@@ -100,6 +107,7 @@ class Preset:
     help: str
     out: str  # the default --out, relative to the repository
     groups: list  # (scripts, env ids, seeds, total steps, pass-through flags), run in this order
+    analyze: bool = False  # analyse the runs when all are done (plots/analyze.py)
 
 
 PRESETS = {
@@ -111,7 +119,7 @@ PRESETS = {
                     "about 20 minutes on 2 cores", "runs/quick", [
         (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 6), 25_000,
          ["--eval-every", "1000"]),
-    ]),
+    ], analyze=True),
     "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",
                     "sweep/field", [
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
@@ -936,10 +944,21 @@ def main(argv=None):
         return 0
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # `kill` stops the runs too
     try:
-        return sweep(runs, args)
+        code = sweep(runs, args)
     except KeyboardInterrupt:
         print("sweep.py: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    if code == 0 and args.preset and PRESETS[args.preset].analyze and not args.submitit:
+        return analyze(args.out)
+    return code
+
+
+def analyze(out):
+    """Draw the figures and tables of the runs in out, into out/_analysis/."""
+    command = [sys.executable, str(ROOT / "plots" / "analyze.py"), str(out)]
+    command += ["--out", str(out / "_analysis")]
+    print(f"analysing: {shlex.join(command)}", flush=True)
+    return subprocess.run(command).returncode
 
 
 if __name__ == "__main__":
