@@ -1,0 +1,353 @@
+"""Our runs against an outside anchor: Tianshou's DDPG benchmark on the same three locomotion tasks.
+
+    python plots/anchor.py sweep/runs --out plots/
+
+Writes into --out:
+
+- anchor.md: per task, at 100k, 200k and 300k environment steps, the IQM of our runs and of
+  Tianshou's 10 seeds, each with its 95% stratified bootstrap CI, and P(ours > Tianshou), the
+  chance that one of our runs scores higher than one of theirs, with its CI; then that
+  probability averaged over the tasks;
+- anchor.png: per task, both evaluation curves against environment steps (IQM across seeds,
+  shaded: 95% bootstrap CI).
+
+The anchor's curves, where they come from and how its setup differs from ours are in
+plots/anchor/ (README.md there). Its `env_step` leaves out the 25,000 uniformly random steps
+Tianshou collects before training, so a row `env_step = x` is at x + 25,000 environment steps
+(ANCHOR_WARMUP); our `global_step` counts every step. Both sides evaluate every 5,000 steps, so
+the curves are compared only at the steps where both have an evaluation, with no interpolation;
+a step one side lacks is named as missing.
+
+Runs are found and pooled by run_folders.pool_runs, which uses finished runs only. With
+--include-running, runs that have not reached their total_timesteps yet (the sweep's `_running/`
+included) are used up to the step each has reached, and every number says how many runs it has.
+Bad input prints one line on stderr and exits with code 2.
+"""
+
+import argparse
+import dataclasses
+import os
+import shlex
+import sys
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, no display needed
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import figures  # noqa: E402
+from analyze import VARIANTS  # noqa: E402
+from estimators import (  # noqa: E402
+    average_probability_of_improvement,
+    pooled_iqm,
+    stratified_bootstrap_ci,
+)
+from run_folders import (  # noqa: E402
+    RunError,
+    choose_group,
+    find_run_dirs,
+    load_run,
+    pool_runs,
+    read_columns,
+    refusal,
+)
+
+ANCHOR_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "anchor")
+# Our task -> the anchor's task (gym's v3 MuJoCo tasks; plots/anchor/README.md on how they differ).
+ANCHOR_TASKS = {
+    "Hopper-v5": "Hopper-v3",
+    "Walker2d-v5": "Walker2d-v3",
+    "HalfCheetah-v5": "HalfCheetah-v3",
+}
+ANCHOR_WARMUP = 25_000  # random steps before Tianshou's trainer starts counting env_step
+CHECK_STEPS = (100_000, 200_000, 300_000)
+ANCHOR_LABEL = "Tianshou DDPG"
+ANCHOR_COLOR = "black"
+
+
+class AnchorError(Exception):
+    """An anchor file that cannot be read: the message says why."""
+
+
+@dataclasses.dataclass
+class Anchor:
+    """One task's anchor curves: `returns` has one row per seed, one column per evaluation at
+    `steps` environment steps (the warm-up included)."""
+
+    env_id: str
+    steps: np.ndarray
+    returns: np.ndarray
+    seeds: list
+
+
+def anchor_path(anchor_env_id):
+    """The committed CSV of one of the anchor's tasks."""
+    return os.path.join(ANCHOR_DIR, f"tianshou_ddpg_{anchor_env_id}.csv")
+
+
+def load_anchor(anchor_env_id, path=None):
+    """Read Tianshou's merged CSV: `env_step`, the mean and std over seeds (`rew`, `rew:shaded`,
+    not used here: they are recomputed from the seeds), then one `rew:seed_...` column per seed."""
+    path = path or anchor_path(anchor_env_id)
+    try:
+        columns = read_columns(path)
+    except (OSError, ValueError) as error:
+        raise AnchorError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
+    seeds = [name for name in columns if name.startswith("rew:seed_")]
+    if "env_step" not in columns or not seeds:
+        raise AnchorError(f"{path}: needs the columns env_step and rew:seed_...")
+    returns = np.stack([columns[name] for name in seeds])
+    if np.isnan(returns).any() or np.isnan(columns["env_step"]).any():
+        raise AnchorError(f"{path}: has empty cells")
+    steps = columns["env_step"] + ANCHOR_WARMUP
+    return Anchor(anchor_env_id, steps, returns, [name[len("rew:") :] for name in seeds])
+
+
+def pool_including_running(folders, allow_no_provenance=False):
+    """pool_runs, except that a run short of its total_timesteps is used as far as it has got:
+    every other check of run_folders.refusal still applies, and runs pool by the same rules
+    (their config.json, total_timesteps included, so a run in progress pools with the finished
+    runs of its sweep). The sweep's `_running/` folders are searched too."""
+    roots = list(folders)
+    for folder in folders:
+        for root, dirs, _ in os.walk(folder):
+            roots += [os.path.join(root, name) for name in dirs if name == "_running"]
+    candidates, refused = defaultdict(list), []
+    for path in sorted(set(find_run_dirs(roots))):
+        try:
+            run = load_run(path)
+        except RunError as error:
+            refused.append((path, str(error)))
+            continue
+        steps = run.evals["global_step"]
+        reached = int(steps[-1]) if len(steps) else 0
+        # Judge the run as if it had been meant to stop where it is: only completeness is waived.
+        as_finished = dataclasses.replace(run, config={**run.config, "total_timesteps": reached})
+        reason = refusal(as_finished, allow_no_provenance) if reached else "eval.csv is empty"
+        if reason:
+            refused.append((path, reason))
+        else:
+            candidates[run.env_id, run.script].append(run)
+    pools = defaultdict(dict)
+    for (env_id, script), runs in sorted(candidates.items()):
+        pools[env_id][script], group_refusals = choose_group(runs)
+        refused += group_refusals
+    return dict(pools), refused
+
+
+def returns_at(runs, step):
+    """The evaluation return of each run that has an evaluation at `step` exactly."""
+    found = []
+    for run in runs:
+        hits = np.flatnonzero(run.evals["global_step"] == step)
+        if len(hits):
+            found.append(run.evals["eval_return_mean"][hits[0]])
+    return np.array(found)
+
+
+def interval(scores_list, reps, seed, statistic=pooled_iqm):
+    """(point, low, high) of `statistic` over per-task score arrays, 95% stratified bootstrap."""
+    point, low, high = stratified_bootstrap_ci(statistic, *scores_list, reps=reps, seed=seed)
+    return float(point), float(low), float(high)
+
+
+def compare_task(anchor, runs, steps=CHECK_STEPS, reps=2000, seed=0):
+    """One row per step: {step, n_ours, n_theirs, ours, theirs, p} with (point, low, high)
+    triples, or {step, missing: why} where one side has no evaluation at that step."""
+    rows = []
+    reached = max(run.evals["global_step"][-1] for run in runs)
+    for step in steps:
+        ours = returns_at(runs, step)
+        hits = np.flatnonzero(anchor.steps == step)
+        if len(ours) == 0:
+            why = f"not reached (our runs reach {int(reached):,})" if step > reached else ""
+            rows.append({"step": step, "missing": why or "no evaluation of ours at this step"})
+            continue
+        if len(hits) == 0:
+            rows.append({"step": step, "missing": "no evaluation of the anchor at this step"})
+            continue
+        theirs = anchor.returns[:, hits[0]]
+        rows.append(
+            {
+                "step": step,
+                "n_ours": len(ours),
+                "n_theirs": len(theirs),
+                "ours": interval([[ours]], reps, seed),
+                "theirs": interval([[theirs]], reps, seed),
+                "p": interval([[ours], [theirs]], reps, seed, average_probability_of_improvement),
+                "scores": (ours, theirs),
+            }
+        )
+    return rows
+
+
+def anchored_pools(pools):
+    """Our tasks that have an anchor, in ANCHOR_TASKS' order, with their variants in VARIANTS'
+    order (others after)."""
+    ordered = {}
+    for env_id in ANCHOR_TASKS:
+        if env_id in pools:
+            by_script = pools[env_id]
+            names = [s for s in VARIANTS if s in by_script] + sorted(set(by_script) - set(VARIANTS))
+            ordered[env_id] = {script: by_script[script] for script in names}
+    return ordered
+
+
+def triple(values, digits):
+    """'point [low, high]'."""
+    point, low, high = values
+    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS):
+    """anchor.md: the per-task tables, then P(ours > Tianshou) averaged over the tasks."""
+    lines = [
+        "# Our DDPG against Tianshou's DDPG benchmark",
+        "",
+        f"Written by `{command}`. The anchor is Tianshou's DDPG on gym's v3 tasks, 10 seeds, "
+        "a noise-free test of 10 episodes every 5,000 steps; its data, source, licence and "
+        "how its setup differs from ours (hyperparameters, v3 against v5 tasks) are in "
+        "[plots/anchor/README.md](anchor/README.md). It is an outside check of scale, not a "
+        "like-for-like rerun.",
+        "",
+        f"Steps are environment steps; the anchor's `env_step` is shifted by its "
+        f"{ANCHOR_WARMUP:,} random warm-up steps. Both sides are compared only at steps where "
+        "both have an evaluation (no interpolation). IQM: the mean of the middle 50% of the "
+        "runs' evaluation returns; P(ours > Tianshou): the chance that one of our runs scores "
+        "higher than one of Tianshou's, ties counting one half. Brackets: 95% stratified "
+        f"bootstrap confidence intervals ({reps} resamples, seed {seed}).",
+    ]
+    by_script_step = defaultdict(dict)  # (script, step) -> {env_id: (ours, theirs)}
+    for env_id, runs_by_script in pools.items():
+        anchor = anchors[env_id]
+        lines += ["", f"## {env_id} (anchor: {anchor.env_id})", ""]
+        lines += [
+            "| steps | variant | our runs | ours: IQM [95% CI] | Tianshou: IQM [95% CI] "
+            "| P(ours > Tianshou) [95% CI] |",
+            "|---|---|---|---|---|---|",
+        ]
+        missing = []
+        for script, runs in runs_by_script.items():
+            label = VARIANTS.get(script, script)
+            for row in compare_task(anchor, runs, steps, reps, seed):
+                if "missing" in row:
+                    missing.append(f"- {row['step']:,} steps, {label}: {row['missing']}.")
+                    continue
+                by_script_step[script, row["step"]][env_id] = row["scores"]
+                lines.append(
+                    f"| {row['step']:,} | {label} | {row['n_ours']} | {triple(row['ours'], 1)} "
+                    f"| {triple(row['theirs'], 1)} ({row['n_theirs']} seeds) "
+                    f"| {triple(row['p'], 2)} |"
+                )
+        if missing:
+            lines += ["", "Missing:", "", *missing]
+    lines += [
+        "",
+        "## P(ours > Tianshou), averaged over the tasks",
+        "",
+        "Each task counts the same; the bootstrap resamples every task's runs on its own. Only "
+        f"where all of {', '.join(pools)} have the step.",
+        "",
+        "| steps | variant | P(ours > Tianshou) [95% CI] |",
+        "|---|---|---|",
+    ]
+    for (script, step), tasks in sorted(by_script_step.items(), key=lambda item: item[0][1]):
+        if len(tasks) == len(pools):
+            ours = [scores[0] for scores in tasks.values()]
+            theirs = [scores[1] for scores in tasks.values()]
+            p = interval([ours, theirs], reps, seed, average_probability_of_improvement)
+            lines.append(f"| {step:,} | {VARIANTS.get(script, script)} | {triple(p, 2)} |")
+    return "\n".join(lines)
+
+
+def figure(pools, anchors, path, reps, seed):
+    """anchor.png: per task, our variants' curves and the anchor's over the same steps."""
+    fig, axes = plt.subplots(1, len(pools), figsize=(5 * len(pools), 4), squeeze=False)
+    for ax, (env_id, runs_by_script) in zip(axes[0], pools.items()):
+        last = 0
+        for script, runs in runs_by_script.items():
+            steps, returns = figures.step_curves(runs)
+            label = VARIANTS.get(script, script)
+            figures.draw(ax, steps, returns, label, figures.color(script, VARIANTS), reps, seed)
+            last = max(last, steps[-1])
+        anchor = anchors[env_id]
+        shown = anchor.steps <= last
+        if shown.any():
+            label = f"{ANCHOR_LABEL}, {anchor.env_id}"
+            returns = anchor.returns[:, shown]
+            figures.draw(ax, anchor.steps[shown], returns, label, ANCHOR_COLOR, reps, seed)
+        ax.set(title=env_id, xlabel="environment steps", ylabel="evaluation return")
+        ax.legend(fontsize=8)
+    fig.suptitle("Ours against Tianshou's DDPG: IQM across seeds, shaded: 95% bootstrap CI")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fail(message):
+    """Bad input: one line on stderr, exit code 2."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def parse_args(argv):
+    """The command line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
+    parser.add_argument("--out", default="plots", help="folder for anchor.md and anchor.png")
+    parser.add_argument(
+        "--include-running",
+        action="store_true",
+        help="also use runs short of their total_timesteps, up to the step each has reached",
+    )
+    parser.add_argument(
+        "--allow-no-provenance",
+        action="store_true",
+        help="use runs whose config.json has no provenance (runs older than the sweep runner)",
+    )
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    """Read the anchor and our runs, write anchor.md and anchor.png."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    missing = [folder for folder in args.folders if not os.path.isdir(folder)]
+    if missing:
+        fail(f"no such folder: {missing[0]}")
+    if args.reps < 1:
+        fail(f"--reps must be at least 1, got {args.reps}")
+    if args.include_running:
+        pools, refused = pool_including_running(args.folders, args.allow_no_provenance)
+    else:
+        pools, refused = pool_runs(args.folders, args.allow_no_provenance)
+    for path, reason in refused:
+        print(f"skip {path}: {reason}", file=sys.stderr)
+    pools = anchored_pools(pools)
+    if not pools:
+        fail(
+            f"no usable runs of {', '.join(ANCHOR_TASKS)} below {' '.join(args.folders)}"
+            + (" (unfinished runs need --include-running)" if not args.include_running else "")
+        )
+    try:
+        anchors = {env_id: load_anchor(ANCHOR_TASKS[env_id]) for env_id in pools}
+    except AnchorError as error:
+        fail(str(error))
+    os.makedirs(args.out, exist_ok=True)
+    command = shlex.join(["python", "plots/anchor.py", *argv])
+    table = os.path.join(args.out, "anchor.md")
+    with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
+        f.write(markdown(pools, anchors, command, args.reps, args.seed) + "\n")
+    os.replace(table + ".part", table)
+    print(f"wrote {table}")
+    curves = os.path.join(args.out, "anchor.png")
+    figure(pools, anchors, curves, args.reps, args.seed)
+    print(f"wrote {curves}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""plots/anchor.py and its data: the committed anchor files are Tianshou's, byte for byte; the
+loader shifts env_step by the warm-up; the comparison gives the right IQMs and P(ours > theirs)
+on runs made from the anchor itself; bad input exits with code 2."""
+
+import csv
+import hashlib
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+PLOTS = pathlib.Path(__file__).resolve().parent.parent / "plots"
+sys.path.insert(0, str(PLOTS))
+
+import anchor  # noqa: E402
+
+# Recorded from thu-ml/tianshou at 39acf2094d96268d92ebb54dcbfc3de76d702567 (plots/anchor/README.md):
+# our file -> (git blob of the source path, sha256 of its bytes).
+SOURCE = {
+    "tianshou_ddpg_Hopper-v3.csv": (
+        "b8b208cd2f04b73d2c0578a3878ebcd3f9522b91",
+        "61c546b8808d529d44d9dfa0f82dea69c6d87d5f89f2108a9bc1d7f4b0ca89a1",
+    ),
+    "tianshou_ddpg_Walker2d-v3.csv": (
+        "e817466f042037d922251c7d9b1c3c73a5327da2",
+        "01fd8d1dd7758544b5b43d76eefed453b34ec9afa7ddc525b6f591197712ce9a",
+    ),
+    "tianshou_ddpg_HalfCheetah-v3.csv": (
+        "b51ee5eb4b17578ec1fe2bfc1be2349e217cb0f6",
+        "5b8d234bf363e62d4858f8a15892b22533cf3700bdeb2a1c4280631dda2a0a4e",
+    ),
+    "LICENSE-tianshou": (
+        "6a7aa81e6e9782f1cec1f20b14439238465d638e",
+        "62ee029951e18011e3622540809ede88b0b72286e89df23b213d63fb9a89a65e",
+    ),
+}
+ENV = "Hopper-v5"  # the task of the synthetic runs; its anchor is Hopper-v3
+
+
+@pytest.mark.parametrize("name", sorted(SOURCE))
+def test_committed_files_are_the_sources_bytes(name):
+    data = (PLOTS / "anchor" / name).read_bytes()
+    blob, sha256 = SOURCE[name]
+    assert hashlib.sha256(data).hexdigest() == sha256
+    assert hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest() == blob  # git hash-object
+
+
+def test_loader_adds_the_warmup_to_env_step(tmp_path):
+    path = tmp_path / "anchor.csv"
+    path.write_text(
+        "env_step,rew,rew:shaded,rew:seed_0_x/test_rew.csv,rew:seed_1_x/test_rew.csv\r\n"
+        "0,1.5,0.5,1.0,2.0\r\n5000,3.5,0.5,3.0,4.0\r\n"
+    )
+    loaded = anchor.load_anchor("Hopper-v3", str(path))
+    assert loaded.steps.tolist() == [25_000, 30_000]
+    assert loaded.returns.tolist() == [[1.0, 3.0], [2.0, 4.0]]  # one row per seed
+    assert loaded.seeds == ["seed_0_x/test_rew.csv", "seed_1_x/test_rew.csv"]
+
+
+def test_committed_anchor_rows_land_at_env_step_plus_warmup():
+    for anchor_env_id in anchor.ANCHOR_TASKS.values():
+        loaded = anchor.load_anchor(anchor_env_id)
+        with open(anchor.anchor_path(anchor_env_id), newline="") as f:
+            rows = list(csv.reader(f))
+        row = next(r for r in rows[1:] if r[0] == "75000")  # the 100k-step row
+        column = int(np.flatnonzero(loaded.steps == 100_000)[0])
+        assert loaded.returns.shape == (10, len(rows) - 1)
+        assert loaded.returns[:, column].tolist() == [float(v) for v in row[3:]]
+        assert loaded.steps[0] == anchor.ANCHOR_WARMUP
+
+
+def test_loader_refuses_a_file_without_seed_columns(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("env_step,rew\n0,1\n")
+    with pytest.raises(anchor.AnchorError, match="rew:seed_"):
+        anchor.load_anchor("Hopper-v3", str(path))
+
+
+def write_run(root, seed, steps, returns, total=300_000, script="ddpg_uniform"):
+    """A run folder as the scripts write it, with the evaluation `returns` at `steps`."""
+    path = os.path.join(root, f"{ENV}__{script}__{seed}__{1000 + seed}")
+    os.makedirs(path)
+    config = {"env_id": ENV, "seed": seed, "total_timesteps": total, "eval_every": 5000}
+    config["provenance"] = {"git_commit": "c0", "script_blob": "b1", "script_dirty": False}
+    with open(os.path.join(path, "config.json"), "w") as f:
+        json.dump(config, f)
+    with open(os.path.join(path, "eval.csv"), "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["global_step", "eval_return_mean"])
+        writer.writerows(zip(steps, returns))
+    with open(os.path.join(path, "progress.csv"), "w", newline="") as f:
+        csv.writer(f).writerows([["global_step", "sps"], [1000, 100.0]])
+    return path
+
+
+def runs_from_anchor(root, shift, last=300_000, total=300_000):
+    """Ten runs whose seed k scores the anchor's seed k plus `shift` at each of its steps."""
+    theirs = anchor.load_anchor("Hopper-v3")
+    keep = theirs.steps <= last
+    for k, returns in enumerate(theirs.returns[:, keep]):
+        write_run(root, k + 1, theirs.steps[keep].astype(int), returns + shift, total)
+    return theirs
+
+
+def pooled(root, **kwargs):
+    pools, refused = anchor.pool_runs([str(root)], **kwargs)
+    assert not refused
+    return pools[ENV]["ddpg_uniform"]
+
+
+def hand_iqm(scores):
+    """Ten scores: drop the two lowest and the two highest, average the six left."""
+    return np.mean(np.sort(scores)[2:8])
+
+
+@pytest.mark.parametrize("shift, p", [(1e6, 1.0), (-1e6, 0.0), (0.0, 0.5)])
+def test_comparison_of_the_anchor_with_itself_shifted(tmp_path, shift, p):
+    theirs = runs_from_anchor(tmp_path, shift)
+    rows = anchor.compare_task(theirs, pooled(tmp_path), reps=200)
+    assert [row["step"] for row in rows] == list(anchor.CHECK_STEPS)
+    for row in rows:
+        scores = theirs.returns[:, np.flatnonzero(theirs.steps == row["step"])[0]]
+        assert row["n_ours"] == row["n_theirs"] == 10
+        assert row["theirs"][0] == pytest.approx(hand_iqm(scores))
+        assert row["ours"][0] == pytest.approx(hand_iqm(scores) + shift)
+        assert row["p"][0] == p
+        assert row["p"][1] <= p <= row["p"][2]
+        if shift:  # every pair of runs, in every resample, orders the same way
+            assert row["p"][1] == row["p"][2] == p
+
+
+def test_steps_our_runs_lack_are_named_missing(tmp_path):
+    theirs = runs_from_anchor(tmp_path, 0.0, last=150_000, total=150_000)
+    rows = anchor.compare_task(theirs, pooled(tmp_path), reps=50)
+    assert "missing" not in rows[0]
+    assert [row["missing"] for row in rows[1:]] == ["not reached (our runs reach 150,000)"] * 2
+
+
+def test_a_step_without_an_evaluation_of_ours_is_not_interpolated(tmp_path):
+    steps = np.arange(7_500, 300_001, 7_500)  # no evaluation at 100k or 200k
+    write_run(tmp_path, 1, steps, np.ones(len(steps)))
+    rows = anchor.compare_task(anchor.load_anchor("Hopper-v3"), pooled(tmp_path), reps=50)
+    assert [row.get("missing") for row in rows] == ["no evaluation of ours at this step"] * 2 + [
+        None
+    ]
+
+
+def run_cli(*args):
+    script = str(PLOTS / "anchor.py")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, script, *map(str, args)], capture_output=True, text=True, env=env
+    )
+
+
+def test_cli_writes_the_table_and_the_figure(tmp_path):
+    runs_from_anchor(tmp_path / "runs", 1e6, last=150_000, total=150_000)
+    done = run_cli(tmp_path / "runs", "--out", tmp_path / "out", "--reps", 50)
+    assert done.returncode == 0, done.stderr
+    table, figure = tmp_path / "out" / "anchor.md", tmp_path / "out" / "anchor.png"
+    assert done.stdout.split() == ["wrote", str(table), "wrote", str(figure)]
+    text = table.read_text()
+    assert "| 100,000 | uniform | 10 |" in text
+    assert "| 1.00 [1.00, 1.00] |" in text
+    assert "300,000 steps, uniform: not reached (our runs reach 150,000)." in text
+    assert figure.stat().st_size > 0
+
+
+def test_cli_uses_unfinished_runs_only_when_asked(tmp_path):
+    runs_from_anchor(tmp_path / "runs", 0.0, last=150_000, total=300_000)  # still going
+    refused = run_cli(tmp_path / "runs", "--out", tmp_path / "out", "--reps", 20)
+    assert refused.returncode == 2
+    assert refused.stderr.splitlines()[-1].endswith("(unfinished runs need --include-running)")
+    flags = ["--out", tmp_path / "out", "--reps", 20, "--include-running"]
+    done = run_cli(tmp_path / "runs", *flags)
+    assert done.returncode == 0, done.stderr
+    assert "200,000 steps, uniform: not reached" in (tmp_path / "out" / "anchor.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["missing-folder"], "no such folder"),
+        (["EMPTY"], "no usable runs of Hopper-v5, Walker2d-v5, HalfCheetah-v5"),
+        (["EMPTY", "--reps", "0"], "--reps must be at least 1"),
+    ],
+)
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    args = [str(tmp_path) if arg == "EMPTY" else arg for arg in args]
+    done = run_cli(*args, "--out", tmp_path / "out")
+    assert done.returncode == 2
+    assert len(done.stderr.splitlines()) == 1 and message in done.stderr
+    assert not (tmp_path / "out").exists()
