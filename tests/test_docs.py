@@ -1,5 +1,6 @@
-"""Tests of the Markdown documents: every relative link and #anchor resolves, and no document
-points its reader to an issue number.
+"""Tests of the Markdown documents: every relative link and #anchor resolves, and no document,
+and no Python file (its --help, messages, docstrings and comments), points its reader to an
+issue number.
 
 A link [text](path), [text](path#anchor), [text](#anchor), an image ![alt](path) or a reference
 definition [ref]: path must name a file or folder of the repository (tracked, or new and not
@@ -20,8 +21,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = ("sweep/runs/", "benchmarks/results/")
-# Documents that still name issue numbers, being rewritten elsewhere: checked once they are done.
-ISSUE_NUMBERS_PENDING = {"sweep/README.md"}
 
 FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
 HEADING = re.compile(r"^ {0,3}(#{1,6})[ \t]+(.*?)(?:[ \t]+#+)?[ \t]*$")
@@ -145,7 +144,10 @@ def test_links_resolve(path):
     assert not problems, "\n".join(problems)
 
 
-@pytest.mark.parametrize("path", [d for d in DOCUMENTS if d not in ISSUE_NUMBERS_PENDING])
+PYTHON = sorted(p for p in FILES if p.endswith(".py") and p != "tests/test_docs.py")
+
+
+@pytest.mark.parametrize("path", DOCUMENTS + PYTHON)
 def test_no_issue_numbers(path):
     """A reader has the repository, not its issue tracker: documents name the thing itself."""
     text = (REPO / path).read_text(encoding="utf-8")
