@@ -709,3 +709,15 @@ def test_a_failed_commit_keeps_the_run_and_is_reported_apart(sweeps, tmp_path):
     assert "1 runs finished, 0 failed\n" in proc.stdout and "FAILED" not in proc.stderr
     assert f"  not committed (the run is kept): {folder}: git " in proc.stdout
     assert f"finished {folder.name}; not committed: git " in proc.stderr
+
+
+def test_the_quick_preset_ends_with_its_analysis(monkeypatch, tmp_path, capsys):
+    commands = []
+    monkeypatch.setattr(sweep, "sweep", lambda runs, args: 0)
+    monkeypatch.setattr(sweep.subprocess, "run", lambda command: commands.append(command) or subprocess.CompletedProcess(command, 0))  # fmt: skip
+    assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 0
+    assert commands == [[sys.executable, str(REPO / "plots" / "analyze.py"), str(tmp_path),
+                         "--out", str(tmp_path / "_analysis")]]  # fmt: skip
+    assert sweep.main(["--preset", "paper", "--out", str(tmp_path)]) == 0 and len(commands) == 1
+    monkeypatch.setattr(sweep, "sweep", lambda runs, args: 1)  # a run failed: nothing to analyse
+    assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 1 and len(commands) == 1
