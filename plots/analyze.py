@@ -2,15 +2,14 @@
 
     python plots/analyze.py sweep/runs --out plots/
 
-Writes into --out:
+Writes into --out (default: _analysis inside the first folder given):
 
-- results.md: per task and variant, each with a 95% confidence interval, the final return, the
-  area under the evaluation curve, the stability, the steps and episodes needed to reach the
-  task's threshold (THRESHOLDS), the probability that each PER variant beats uniform (and is
-  steadier), the paper's own measures (its Table 1's maximum average return; PER's episodes to
-  the threshold over uniform's), and what each variant replayed (the replay diagnostics of
-  progress.csv), then each run's own numbers; a warning first if a task's variants ran with
-  different flags;
+- results.md: per task and variant, each with a 95% confidence interval, the final return, the area under the evaluation curve, the
+  stability, the steps and episodes needed to reach the task's threshold (THRESHOLDS), the
+  probability that each PER variant beats uniform (and is steadier), the paper's own measures
+  (its Table 1's maximum average return; PER's episodes to the threshold over uniform's), and
+  what each variant replayed (the replay diagnostics of progress.csv), then each run's own numbers; a
+  warning first if a task's variants ran with different flags, or ran without provenance;
 - learning_curves.png: evaluation return against environment steps and against training
   episodes, one column per task (figures.py);
 - replay_diagnostics.png: for one task (--diagnostics-env), replayed age, replayed |TD error|,
@@ -30,8 +29,19 @@ import sys
 import numpy as np
 
 import figures
-from estimators import average_probability_of_improvement, pooled_iqm, stratified_bootstrap_ci
-from run_folders import POOL_IGNORES, episodes_finished, find_run_dirs, pool_runs
+from estimators import (
+    average_probability_of_improvement,
+    pooled_iqm,
+    stratified_bootstrap_ci,
+)
+from run_folders import (
+    EQUIVALENCES,
+    EquivalenceError,
+    episodes_finished,
+    find_run_dirs,
+    pool_runs,
+    read_equivalences,
+)
 
 VARIANTS = {
     "ddpg_uniform": "uniform",
@@ -282,7 +292,7 @@ def diagnostics_table(records, reps, seed):
         if any(np.isfinite(r[column]) for s in records.values() for rs in s.values() for r in rs)
     ]
     if not logged:
-        return "No run logs the replay diagnostics (older runs, before issue 10): none to show."
+        return "No run logs the replay diagnostics (runs of older scripts): none to show."
     lines = [
         "| task | variant | " + " | ".join(h for _, h in logged) + " |",
         "|---|---" + "|---:" * len(logged) + "|",
@@ -346,14 +356,59 @@ def paper_measures_table(pools, records, reps, seed):
     return "\n".join(lines)
 
 
+def unprovenanced_warnings(pools):
+    """A line naming the variants whose runs carry no provenance, if any do."""
+    bare = [
+        f"{env_id} {VARIANTS.get(script, script)}"
+        for env_id, runs_by_script in pools.items()
+        for script, runs in runs_by_script.items()
+        if runs[0].provenance is None
+    ]
+    if not bare:
+        return []
+    return [
+        f"The runs of {', '.join(bare)} carry no provenance (no record of the code they ran: "
+        "they were not made by sweep/sweep.py); they are never pooled with runs that have one"
+    ]
+
+
+def machine_values(run):
+    """{package or "cpu": value} that the run's provenance records about where it ran."""
+    provenance = run.provenance or {}
+    values = dict(provenance.get("versions") or {})
+    if "cpu" in provenance:
+        values["cpu"] = provenance["cpu"]
+    return values
+
+
+def machine_differences(pools):
+    """One line naming the pooled runs that ran with different package versions or CPU
+    models (not a reason to refuse them), or None if none did."""
+    found = []
+    for env_id, runs_by_script in pools.items():
+        for script, runs in runs_by_script.items():
+            values = [machine_values(run) for run in runs]
+            keys = sorted(set().union(*values))
+            differing = {
+                key: sorted({str(v.get(key, "not recorded")) for v in values}) for key in keys
+            }
+            differing = {key: vs for key, vs in differing.items() if len(vs) > 1}
+            if differing:
+                what = "; ".join(f"{key} {', '.join(vs)}" for key, vs in differing.items())
+                found.append(f"{env_id} {VARIANTS.get(script, script)} ({what})")
+    if not found:
+        return None
+    return "Pooled runs that ran on different package versions or CPUs: " + "; ".join(found) + "."
+
+
 def flag_differences(pools):
     """Per task, the flags whose values differ between its variants, among those that every
     variant's config.json has (the PER variants have flags of their own, such as alpha):
     {env_id: {flag: {script: value}}}, the tasks without differences left out."""
     found = {}
     for env_id, runs_by_script in pools.items():
-        configs = {script: runs[0].config for script, runs in runs_by_script.items()}
-        shared = set.intersection(*(set(c) for c in configs.values())) - POOL_IGNORES
+        configs = {script: runs[0].flags for script, runs in runs_by_script.items()}
+        shared = set.intersection(*(set(c) for c in configs.values()))
         differing = {
             flag: {script: config[flag] for script, config in configs.items()}
             for flag in sorted(shared)
@@ -420,13 +475,17 @@ def runs_used(pools, refused):
         for script in pools[env_id]:
             runs = pools[env_id][script]
             seeds = ", ".join(str(r.seed) for r in runs)
-            blob = runs[0].blob[:12] if runs[0].blob else "none (no provenance)"
+            blobs = sorted({run.blob[:12] for run in runs if run.blob})
+            blob = ", ".join(blobs) if blobs else "none (no provenance)"
             hours = sum(run_hours(run) for run in runs)
             total += hours
             cells = [env_id, VARIANTS.get(script, script), seeds, blob, f"{hours:.2f}"]
             lines.append("| " + " | ".join(cells) + " |")
     runs = sum(len(runs) for scripts in pools.values() for runs in scripts.values())
     lines += ["", f"{runs} runs, {total:.2f} core-hours in all (one core a run, wall clock)."]
+    machines = machine_differences(pools)
+    if machines:
+        lines += ["", machines]
     if refused:
         lines += ["", "Refused:", ""]
         lines += [f"- `{os.path.basename(path)}`: {reason}" for path, reason in refused]
@@ -438,6 +497,7 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
     records = records_by_task(pools)
     tasks = [task_table(e, pools[e], records[e], reps, seed) for e in pools]
     warnings = [f"**Not like for like.** {line}" for line in flag_warnings(pools)]
+    warnings += [f"**No provenance.** {line}." for line in unprovenanced_warnings(pools)]
     return "\n\n".join(
         [
             "# Results",
@@ -499,14 +559,13 @@ def parse_args(argv):
     """The command line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument("--out", default="plots", help="folder for results.md and the figures")
     parser.add_argument(
-        "--diagnostics-env", help="task of replay_diagnostics.png (default: the first that logs it)"
+        "--out",
+        help="folder for results.md and the figures (default: _analysis in the first folder, "
+        "which is not scanned for runs)",
     )
     parser.add_argument(
-        "--allow-no-provenance",
-        action="store_true",
-        help="use runs whose config.json has no provenance (runs older than the sweep runner)",
+        "--diagnostics-env", help="task of replay_diagnostics.png (default: the first that logs it)"
     )
     parser.add_argument(
         "--min-seeds",
@@ -516,13 +575,13 @@ def parse_args(argv):
     )
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    args.out = args.out or os.path.join(args.folders[0], "_analysis")
+    return args
 
 
-def main(argv=None):
-    """Read, pool, and write the table and the figures."""
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
+def check_args(args):
+    """Bad input on the command line: fail with one line."""
     missing = [folder for folder in args.folders if not os.path.isdir(folder)]
     if missing:
         fail(f"no such folder: {missing[0]}")
@@ -532,14 +591,47 @@ def main(argv=None):
         fail(f"--min-seeds must be at least 1, got {args.min_seeds}")
     if not find_run_dirs(args.folders):
         fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
-    pools, refused = pool_runs(args.folders, args.allow_no_provenance)
+
+
+def read_pools(folders):
+    """The pooled runs, in table order; the refused runs and the warnings named on stderr."""
+    try:
+        equivalences = read_equivalences(EQUIVALENCES)
+    except EquivalenceError as error:
+        fail(f"{os.path.relpath(EQUIVALENCES)}: {error}")
+    pools, refused = pool_runs(folders, equivalences)
     pools = in_order(pools)
     for path, reason in refused:
         print(f"skip {path}: {reason}", file=sys.stderr)
-    for line in flag_warnings(pools):
+    for line in flag_warnings(pools) + unprovenanced_warnings(pools):
         print(f"warning: {line}", file=sys.stderr)
     if not pools:
         fail(f"all {len(refused)} run folders were refused (reasons above)")
+    return pools, refused
+
+
+def write_figures(pools, out, diagnostics_env, reps, seed):
+    """learning_curves.png and replay_diagnostics.png, where there is something to draw."""
+    thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}
+    curves = os.path.join(out, "learning_curves.png")
+    figures.learning_curves(pools, thresholds, VARIANTS, curves, reps, seed)
+    print(f"wrote {curves}")
+    if diagnostics_env is None:
+        print("no run logs the replay diagnostics: no replay_diagnostics.png", file=sys.stderr)
+        return
+    diagnostics = os.path.join(out, "replay_diagnostics.png")
+    figures.replay_diagnostics(
+        pools[diagnostics_env], diagnostics_env, VARIANTS, diagnostics, reps, seed
+    )
+    print(f"wrote {diagnostics}")
+
+
+def main(argv=None):
+    """Read, pool, and write the table and the figures."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    check_args(args)
+    pools, refused = read_pools(args.folders)
     diagnostics_env = args.diagnostics_env or figures.first_with_diagnostics(pools)
     if args.diagnostics_env and args.diagnostics_env not in pools:
         fail(
@@ -554,18 +646,7 @@ def main(argv=None):
         )
     os.replace(results + ".part", results)
     print(f"wrote {results}")
-    thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}
-    curves = os.path.join(args.out, "learning_curves.png")
-    figures.learning_curves(pools, thresholds, VARIANTS, curves, args.reps, args.seed)
-    print(f"wrote {curves}")
-    if diagnostics_env is None:
-        print("no run logs the replay diagnostics: no replay_diagnostics.png", file=sys.stderr)
-        return
-    diagnostics = os.path.join(args.out, "replay_diagnostics.png")
-    figures.replay_diagnostics(
-        pools[diagnostics_env], diagnostics_env, VARIANTS, diagnostics, args.reps, args.seed
-    )
-    print(f"wrote {diagnostics}")
+    write_figures(pools, args.out, diagnostics_env, args.reps, args.seed)
 
 
 if __name__ == "__main__":

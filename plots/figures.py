@@ -28,11 +28,13 @@ def color(script, labels):
 
 
 def draw(ax, x, curves, label, line_color, reps, seed):
-    """The IQM of `curves` (one row per seed) with its 95% CI band."""
+    """The IQM of `curves` (one row per seed) with its 95% CI band; no band for one seed, which
+    resampling only gives back."""
     point, low, high = stratified_bootstrap_ci(pooled_iqm, [curves], reps=reps, seed=seed)
     seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}"
     ax.plot(x, point, color=line_color, label=f"{label} ({seeds})")
-    ax.fill_between(x, low, high, color=line_color, alpha=0.2)
+    if len(curves) > 1:
+        ax.fill_between(x, low, high, color=line_color, alpha=0.2)
 
 
 def step_curves(runs):

@@ -363,16 +363,17 @@ def test_pooling_refuses_dirty_incomplete_and_unprovenanced_runs(sweep):
     )
     assert "script_dirty" in refused[os.path.basename(dirty)]
     assert "incomplete" in refused[os.path.basename(short)]
-    assert "no provenance" in refused[os.path.basename(bare)]
-    allowed = refusals(sweep, allow_no_provenance=True)  # then it is one more script version
-    assert "script_blob None differs from b1" in allowed[os.path.basename(bare)]
+    # Beside runs with provenance, a run without is not pooled with them.
+    assert refused[os.path.basename(bare)] == (
+        "no provenance, and runs with provenance are used (kept: 3 runs)"
+    )
 
 
 def test_pooling_keeps_the_largest_group_of_one_blob_and_one_set_of_flags(sweep):
     other_blob = make_run(sweep, "ddpg_per_rank", 4, RANK, blob="b2")
     other_flags = make_run(sweep, "ddpg_per_rank", 5, RANK, batch_size=64)
     refused = refusals(sweep)
-    assert "script_blob b2 differs from b1" in refused[os.path.basename(other_blob)]
+    assert "ddpg_per_rank.py b2 differs from b1" in refused[os.path.basename(other_blob)]
     assert "flags differ: batch_size=64" in refused[os.path.basename(other_flags)]
     pools, _ = pool_runs([sweep])
     assert [run.seed for run in pools[ENV]["ddpg_per_rank"]] == [1, 2, 3]
