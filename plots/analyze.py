@@ -4,14 +4,18 @@
 
 Writes into --out (default: _analysis inside the first folder given):
 
-- results.md: per task and variant, each with a 95% confidence interval, the final return, the area under the evaluation curve, the
-  stability, the steps and episodes needed to reach the task's threshold (THRESHOLDS), the
-  probability that each PER variant beats uniform (and is steadier), the paper's own measures
-  (its Table 1's maximum average return; PER's episodes to the threshold over uniform's), and
-  what each variant replayed (the replay diagnostics of progress.csv), then each run's own numbers; a
+- results.md: per task and variant, each with a 95% confidence interval, the final return, the
+  area under the evaluation curve, the stability, the steps and episodes needed to reach the
+  task's threshold (THRESHOLDS), the probability that each PER variant beats uniform (and is
+  steadier), the paper's own measures
+  (its Table 1's maximum average return; PER's episodes to the threshold over uniform's), the
+  fraction of runs that had reached the threshold by quarters of the budget, and what each
+  variant replayed (the replay diagnostics of progress.csv), then each run's own numbers; a
   warning first if a task's variants ran with different flags, or ran without provenance;
 - learning_curves.png: evaluation return against environment steps and against training
   episodes, one column per task (figures.py);
+- threshold_reached.png: the fraction of runs that had reached the threshold at each
+  evaluation, one panel per task with a threshold (figures.py);
 - replay_diagnostics.png: for one task (--diagnostics-env), replayed age, replayed |TD error|,
   effective sample size over training and the replay-count histograms (figures.py).
 
@@ -32,6 +36,7 @@ import figures
 from estimators import (
     average_probability_of_improvement,
     pooled_iqm,
+    pooled_mean,
     stratified_bootstrap_ci,
 )
 from run_folders import (
@@ -77,6 +82,7 @@ THRESHOLDS = {
 }
 MIN_SEEDS = 5  # default of --min-seeds: the fewest seeds a task of the paper grid gets
 FINAL_EVALS = 3  # the final return is the mean of a run's last 3 evaluations
+REACHED_AT = (0.25, 0.5, 0.75, 1.0)  # the fractions of the budget of the "reached" table
 # progress.csv columns summarised per run over the second half of training: (column, heading).
 DIAGNOSTICS = [
     ("replay_age", "replayed age (steps)"),
@@ -321,6 +327,29 @@ def iqm_ratio(per, uniform, axis=0):
     return pooled_iqm(per, axis=axis) / pooled_iqm(uniform, axis=axis)
 
 
+def episode_ratio_cell(per_rows, uniform_rows, reps, seed):
+    """PER's episodes to the threshold over uniform's, as what it is. A run that never reached
+    the threshold counts as its whole budget, less than the episodes it would have needed, so
+    the IQMs are lower bounds where such runs are: with them on PER's side only the ratio is a
+    lower bound ("≥"), on uniform's only an upper bound ("≤"). On both sides, or where fewer
+    than half of either side's runs reached the threshold, it is the budget, not a result:
+    "n/a" with how many reached it."""
+    reached = [sum(r["reached"] for r in rows) for rows in (per_rows, uniform_rows)]
+    counts = [len(per_rows), len(uniform_rows)]
+    censored = [k < n for k, n in zip(reached, counts)]
+    if all(censored) or any(2 * k < n for k, n in zip(reached, counts)):
+        return (
+            f"n/a: {reached[0]} of {counts[0]} PER runs and {reached[1]} of {counts[1]} "
+            "uniform runs reached it"
+        )
+    per = [np.array([r["episodes"] for r in per_rows])]
+    uniform = [np.array([r["episodes"] for r in uniform_rows])]
+    summary = estimate(iqm_ratio, per, uniform, reps=reps, seed=seed)
+    if any(censored):
+        return f"{'≥' if censored[0] else '≤'} {summary[0]:.2f}"
+    return cell(summary, digits=2)
+
+
 def paper_measures_table(pools, records, reps, seed):
     """The paper's own measures, per task and variant: the maximum over the evaluations of the
     return averaged across seeds, where it was (steps, mean episodes), as in its Table 1; the
@@ -340,9 +369,7 @@ def paper_measures_table(pools, records, reps, seed):
             rows = records[env_id][script]
             baseline = records[env_id].get(BASELINE)
             if script != BASELINE and baseline and "episodes" in rows[0]:
-                per = [np.array([r["episodes"] for r in rows])]
-                uniform = [np.array([r["episodes"] for r in baseline])]
-                ratio = cell(estimate(iqm_ratio, per, uniform, reps=reps, seed=seed), digits=2)
+                ratio = episode_ratio_cell(rows, baseline, reps, seed)
             cells = [
                 env_id,
                 VARIANTS.get(script, script),
@@ -354,6 +381,51 @@ def paper_measures_table(pools, records, reps, seed):
             ]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def reached_by(rows, steps):
+    """One row per run, one column per step: 1 where the run had reached the threshold by then
+    (its first evaluation at or above it), else 0."""
+    first = np.array([r["steps"] if r["reached"] else np.inf for r in rows])
+    return (first[:, None] <= np.asarray(steps, dtype=float)[None, :]).astype(float)
+
+
+def reach_curves(pools, records):
+    """{env_id: (threshold, {script: (steps, reached_by)})} for the tasks with a threshold: the
+    curves start at step 0 and have a point at every evaluation that all runs have."""
+    curves = {}
+    for env_id, runs_by_script in pools.items():
+        if env_id not in THRESHOLDS:
+            continue
+        by_script = {}
+        for script, runs in runs_by_script.items():
+            steps = np.concatenate([[0.0], figures.step_curves(runs)[0]])
+            by_script[script] = steps, reached_by(records[env_id][script], steps)
+        curves[env_id] = THRESHOLDS[env_id][0], by_script
+    return curves
+
+
+def reached_table(pools, records, reps, seed):
+    """Per task and variant, the fraction of runs that had reached the threshold by each of
+    REACHED_AT of the budget, with its CI."""
+    headings = [f"by {fraction:.0%} of the budget" for fraction in REACHED_AT]
+    lines = [
+        "| task | variant | seeds | " + " | ".join(headings) + " |",
+        "|---|---|---:" + "|---:" * len(headings) + "|",
+    ]
+    for env_id, runs_by_script in pools.items():
+        if env_id not in THRESHOLDS:
+            continue
+        for script, runs in runs_by_script.items():
+            rows = records[env_id][script]
+            steps = [fraction * runs[0].config["total_timesteps"] for fraction in REACHED_AT]
+            reached = reached_by(rows, steps)
+            cells = [env_id, VARIANTS.get(script, script), str(len(rows))]
+            for column in reached.T:
+                summary = estimate(pooled_mean, [column], reps=reps, seed=seed)
+                cells.append(cell(summary, digits=2))
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) if len(lines) > 2 else "No task has a threshold (THRESHOLDS)."
 
 
 def unprovenanced_warnings(pools):
@@ -525,10 +597,21 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "and in training episodes (the seeds' mean). Episodes in the run: how many training "
             "episodes each run finished in its budget (IQM [95% CI]). Episodes to threshold, / "
             "uniform's: the IQM of the PER variant's episodes to the task's threshold divided by "
-            "uniform's, with its 95% bootstrap CI (the paper's claim 1 is about 0.5; where some "
-            "run never reaches the threshold it counts as all its episodes, so the ratio is then "
-            "a bound, not an estimate).",
+            "uniform's, with its 95% bootstrap CI (the paper's claim 1 is about 0.5). A run that "
+            "never reaches the threshold counts as all its episodes, fewer than it needed: where "
+            "only PER's runs include such runs the ratio is a lower bound (≥, no CI), where only "
+            "uniform's do, an upper bound (≤); where both do, or fewer than half of either "
+            "side's runs reached the threshold, it is the budget, not a result (n/a).",
             paper_measures_table(pools, records, reps, seed),
+            "## Reaching the threshold",
+            "The fraction of runs whose evaluation return had reached the task's threshold, by a "
+            "quarter, half, three quarters and all of the budget (in each task's heading above), "
+            "with its 95% percentile bootstrap CI (nominal). All runs of a task have the same "
+            "budget, so a run that never reaches the threshold is censored at its end, and this "
+            "fraction is the Kaplan-Meier estimate of reaching it by then: unlike the episodes to "
+            "the threshold, it needs no value for the runs that never got there. "
+            "`threshold_reached.png` draws it at every evaluation.",
+            reached_table(pools, records, reps, seed),
             "## What each variant replayed",
             "Per run, the mean over the episodes of the second half of training of each episode's "
             "mean over its updates; then IQM across seeds [95% CI]. Age: environment steps since "
@@ -611,11 +694,19 @@ def read_pools(folders):
 
 
 def write_figures(pools, out, diagnostics_env, reps, seed):
-    """learning_curves.png and replay_diagnostics.png, where there is something to draw."""
+    """learning_curves.png, threshold_reached.png and replay_diagnostics.png, where there is
+    something to draw."""
     thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}
     curves = os.path.join(out, "learning_curves.png")
     figures.learning_curves(pools, thresholds, VARIANTS, curves, reps, seed)
     print(f"wrote {curves}")
+    reached = reach_curves(pools, records_by_task(pools))
+    if reached:
+        path = os.path.join(out, "threshold_reached.png")
+        figures.threshold_reached(reached, VARIANTS, path, reps, seed)
+        print(f"wrote {path}")
+    else:
+        print("no task has a threshold: no threshold_reached.png", file=sys.stderr)
     if diagnostics_env is None:
         print("no run logs the replay diagnostics: no replay_diagnostics.png", file=sys.stderr)
         return

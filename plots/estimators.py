@@ -43,6 +43,12 @@ def pooled_iqm(tasks, axis=0):
     return iqm(np.concatenate(tasks, axis=axis), axis=axis)
 
 
+def pooled_mean(tasks, axis=0):
+    """Mean of all runs of all tasks together; of scores that are 0 or 1, the fraction of runs
+    that score 1."""
+    return np.concatenate(tasks, axis=axis).mean(axis=axis)
+
+
 def probability_of_improvement(x, y, axis=0):
     """P(X > Y) on one task: the fraction of pairs (run of X, run of Y) in which X scores higher,
     a tie counting one half. This is the Mann-Whitney U statistic of X divided by n m. For

@@ -1,6 +1,8 @@
-"""The figures of analyze.py: the learning curves of every task, and what each variant replayed
-on one task. Every line is the interquartile mean (IQM) across seeds; the shading is its
-pointwise 95% bootstrap confidence interval, the seeds resampled with replacement."""
+"""The figures of analyze.py: the learning curves of every task, the fraction of runs that had
+reached each task's threshold, and what each variant replayed on one task. Every line is the
+interquartile mean (IQM) across seeds (for the fraction reached: the mean of 0 and 1); the
+shading is its pointwise 95% percentile bootstrap confidence interval (nominal), the seeds
+resampled with replacement."""
 
 import matplotlib
 
@@ -8,7 +10,7 @@ matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from estimators import pooled_iqm, stratified_bootstrap_ci  # noqa: E402
+from estimators import pooled_iqm, pooled_mean, stratified_bootstrap_ci  # noqa: E402
 from run_folders import episodes_finished  # noqa: E402
 
 # progress.csv columns drawn over training in replay_diagnostics.png: (column, axis label, scale).
@@ -27,14 +29,16 @@ def color(script, labels):
     return f"C{list(labels).index(script)}" if script in labels else None
 
 
-def draw(ax, x, curves, label, line_color, reps, seed):
-    """The IQM of `curves` (one row per seed) with its 95% CI band; no band for one seed, which
-    resampling only gives back."""
-    point, low, high = stratified_bootstrap_ci(pooled_iqm, [curves], reps=reps, seed=seed)
+def draw(ax, x, curves, label, line_color, reps, seed, statistic=pooled_iqm, steps=False):
+    """`statistic` (the IQM) of `curves` (one row per seed) with its 95% CI band; no band for
+    one seed, which resampling only gives back. `steps`: drawn as a step function."""
+    point, low, high = stratified_bootstrap_ci(statistic, [curves], reps=reps, seed=seed)
     seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}"
-    ax.plot(x, point, color=line_color, label=f"{label} ({seeds})")
+    drawstyle = "steps-post" if steps else "default"
+    ax.plot(x, point, color=line_color, label=f"{label} ({seeds})", drawstyle=drawstyle)
     if len(curves) > 1:
-        ax.fill_between(x, low, high, color=line_color, alpha=0.2)
+        step = "post" if steps else None
+        ax.fill_between(x, low, high, color=line_color, alpha=0.2, step=step)
 
 
 def step_curves(runs):
@@ -77,6 +81,31 @@ def learning_curves(pools, thresholds, labels, path, reps, seed):
             ax.set(title=env_id, xlabel=xlabel, ylabel="evaluation return")
             ax.legend(fontsize=8)
     fig.suptitle("Evaluation return: IQM across seeds, shaded: 95% bootstrap CI")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def threshold_reached(curves, labels, path, reps, seed):
+    """Per task (one panel each), the fraction of each variant's runs that had reached the
+    threshold by each evaluation: `curves` is {env_id: (threshold, {script: (steps, reached)})},
+    `reached` a 0/1 array with one row per seed (analyze.reach_curves)."""
+    fig, axes = plt.subplots(1, len(curves), figsize=(5 * len(curves), 3.8), squeeze=False)
+    for ax, (env_id, (threshold, by_script)) in zip(axes[0], curves.items()):
+        for script, (steps, reached) in by_script.items():
+            style = labels.get(script, script), color(script, labels), reps, seed
+            draw(ax, steps, reached, *style, statistic=pooled_mean, steps=True)
+        ax.set(
+            title=f"{env_id}: return {threshold:,} or more",
+            xlabel="environment steps",
+            ylabel="fraction of runs that reached it",
+            ylim=(-0.03, 1.03),
+        )
+        ax.legend(fontsize=8)
+    fig.suptitle(
+        "Runs that have reached the threshold (Kaplan-Meier: a run that never does is censored "
+        "at the budget); shaded: 95% percentile bootstrap CI (nominal)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

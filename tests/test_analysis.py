@@ -295,8 +295,8 @@ def test_paper_measures_on_known_runs(sweep):
     markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
     heading = "## The paper's measures"
     # Max average return: the mean across seeds (not the IQM), its first maximum, 10 episodes
-    # finished per 1000 steps; episodes in the run: 50 of 100 steps; the ratio of IQMs of the
-    # episodes to 900: PER's 20 or 10 over uniform's 50 (no uniform seed reaches 900).
+    # finished per 1000 steps; episodes in the run: 50 of 100 steps. No uniform seed reaches
+    # 900, so its episodes to 900 are its budget, and the ratio to PER's is no result.
     assert table_row(markdown, heading, f"{ENV} | uniform")[2:] == [
         "350",
         "3,000",
@@ -305,9 +305,10 @@ def test_paper_measures_on_known_runs(sweep):
         "n/a",
     ]
     proportional = table_row(markdown, heading, f"{ENV} | PER, proportional")
-    assert proportional[2:] == ["1,000", "2,000", "20", "50 [50, 50]", "0.40 [0.40, 0.40]"]
+    assert proportional[2:6] == ["1,000", "2,000", "20", "50 [50, 50]"]
+    assert proportional[6] == "n/a: 3 of 3 PER runs and 0 of 4 uniform runs reached it"
     rank = table_row(markdown, heading, f"{ENV} | PER, rank-based")
-    assert rank[2:] == ["1,000", "1,000", "10", "50 [50, 50]", "0.20 [0.20, 0.20]"]
+    assert rank[2:] == ["1,000", "1,000", "10", "50 [50, 50]", proportional[6]]
 
 
 def test_episode_ratio_interval_resamples_both_variants(tmp_path):
@@ -322,6 +323,59 @@ def test_episode_ratio_interval_resamples_both_variants(tmp_path):
     assert ratio.startswith("0.33 [") and ratio != "0.33 [0.33, 0.33]"
     low, high = map(float, ratio[6:-1].split(", "))
     assert 0.2 <= low < 1 / 3 < high <= 0.5
+
+
+def reach_runs(root, script, first_reaches):
+    """One run per entry: it first reaches 900 at that evaluation (1 to 5), or never (None)."""
+    for seed, first in enumerate(first_reaches, start=1):
+        returns = [0.0] * 5 if first is None else [0.0] * (first - 1) + [1000.0] * (6 - first)
+        make_run(root, script, seed, returns)
+
+
+@pytest.mark.parametrize(
+    "per, uniform, ratio",
+    [
+        # 10 episodes an evaluation; a run that never reaches 900 counts as its 50 episodes.
+        ([1, 1, 1, 1], [1, 1, 1, 1], "1.00 [1.00, 1.00]"),  # all reach it: an estimate
+        ([2, 2, 2, None], [1, 1, 1, 1], "≥ 2.00"),  # IQM of 20 20 20 50, over 10
+        ([1, 1, 1, 1], [2, 2, 2, None], "≤ 0.50"),
+        ([2, 2, 2, None], [1, 1, 1, None], "n/a: 3 of 4 PER runs and 3 of 4 uniform runs reached it"),
+        ([2, None, None, None], [1] * 4, "n/a: 1 of 4 PER runs and 4 of 4 uniform runs reached it"),
+        ([1] * 4, [5, None, None, None], "n/a: 4 of 4 PER runs and 1 of 4 uniform runs reached it"),
+    ],
+)  # fmt: skip
+def test_episode_ratio_says_what_it_is_where_runs_never_reached_the_threshold(
+    tmp_path, per, uniform, ratio
+):
+    root = str(tmp_path)
+    reach_runs(root, "ddpg_per_rank", per)
+    reach_runs(root, "ddpg_uniform", uniform)
+    pools, refused = pool_runs([root])
+    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 500, 0)
+    assert table_row(markdown, "## The paper's measures", f"{ENV} | PER, rank-based")[-1] == ratio
+
+
+def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_then(tmp_path):
+    root = str(tmp_path)
+    reach_runs(root, "ddpg_uniform", [1, 2, 4, None])  # at steps 1000, 2000, 4000, never
+    pools, refused = pool_runs([root])
+    pools = analyze.in_order(pools)
+    markdown = analyze.results_markdown(pools, refused, "cmd", 2000, 0)
+    # By 1250, 2500, 3750 and 5000 steps: 1, 2, 2 and 3 of the 4 runs; the run that never
+    # reached it does not count at the end, though its budget is 5000 steps. The intervals
+    # are the 2.5% and 97.5% quantiles of the fraction in 4 draws with replacement.
+    assert table_row(markdown, "## Reaching the threshold", ENV)[2:] == [
+        "4",
+        "0.25 [0.00, 0.75]",
+        "0.50 [0.00, 1.00]",
+        "0.50 [0.00, 1.00]",
+        "0.75 [0.25, 1.00]",
+    ]
+    threshold, curves = analyze.reach_curves(pools, analyze.records_by_task(pools))[ENV]
+    steps, reached = curves["ddpg_uniform"]
+    assert threshold == 900
+    np.testing.assert_array_equal(steps, [0, 1000, 2000, 3000, 4000, 5000])
+    np.testing.assert_array_equal(reached.mean(axis=0), [0, 0.25, 0.5, 0.5, 0.75, 0.75])
 
 
 def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
@@ -416,6 +470,7 @@ def test_command_writes_the_table_and_figures_and_names_refused_runs(sweep, tmp_
     assert {p.name for p in out.iterdir()} == {
         "results.md",
         "learning_curves.png",
+        "threshold_reached.png",
         "replay_diagnostics.png",
     }
     assert "| PER, rank-based | 3 | 1,000 [1,000, 1,000] |" in (out / "results.md").read_text()

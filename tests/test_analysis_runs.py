@@ -365,10 +365,12 @@ def test_a_single_run_of_a_task_without_a_threshold_gives_its_curves_and_numbers
         "learning_curves.png",
         "replay_diagnostics.png",
     }
+    assert "no task has a threshold: no threshold_reached.png" in result.stderr
     markdown = (out / "results.md").read_text()
     assert "### Pendulum-v1: 5,000 steps, threshold none (task not in THRESHOLDS)" in markdown
     row = table_row(markdown, "### Pendulum-v1", "uniform")
     assert row[1:] == ["1", "-170 (no CI: 1 seed)", "-382 (no CI: 1 seed)", "2 (no CI: 1 seed)"]
+    assert "No task has a threshold (THRESHOLDS)." in markdown
 
 
 # ---------------------------------------------------------------- the committed runs
