@@ -4,10 +4,10 @@
 
 Writes into --out (default: _analysis inside the first folder given):
 
-- results.md: per task and variant, each with a 95% confidence interval, the final return, the
-  area under the evaluation curve, the stability, the steps and episodes needed to reach the
-  task's threshold (THRESHOLDS), the probability that each PER variant beats uniform (and is
-  steadier), the paper's own measures
+- results.md: per task and variant, each with a 95% confidence interval (a percentile bootstrap,
+  nominal: at 5 seeds it covers less), the final return, the area under the evaluation curve, the
+  stability, the steps and episodes needed to reach the task's threshold (THRESHOLDS), the
+  probability that each PER variant beats uniform (and is steadier), the paper's own measures
   (its Table 1's maximum average return; PER's episodes to the threshold over uniform's), the
   fraction of runs that had reached the threshold by quarters of the budget, and what each
   variant replayed (the replay diagnostics of progress.csv), then each run's own numbers; a
@@ -575,7 +575,8 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "# Results",
             *warnings,
             f"Made by `{command}`. Each cell: the interquartile mean (IQM) across seeds, then its "
-            f"95% stratified-bootstrap confidence interval ({reps} resamples of the seeds). Final "
+            f"95% percentile bootstrap confidence interval (nominal; under-covers at 5 seeds), "
+            f"stratified ({reps} resamples of the seeds). Final "
             f"return: mean of a run's last {FINAL_EVALS} evaluations. AUC: its mean evaluation "
             "return over the run. Drop below best: the mean over its evaluations of how far each "
             "lies below the best before it (lower is steadier). Steps and episodes to threshold: "

@@ -1,0 +1,25 @@
+"""Tests of plots/bootstrap_coverage.py, the simulation behind plots/README.md's statement that
+the 95% percentile bootstrap intervals cover less than 95% at the sweep's seed counts."""
+
+import numpy as np
+import pytest
+import scipy.stats
+import test_analysis  # noqa: F401  (first: it puts plots/ on sys.path)
+
+from bootstrap_coverage import DISTRIBUTIONS, coverage, draw, true_iqm
+
+
+@pytest.mark.parametrize("name", DISTRIBUTIONS)
+def test_true_iqm_is_the_trimmed_mean_of_a_large_sample(name):
+    sample = draw(DISTRIBUTIONS[name], 1_000_000, np.random.default_rng(0))
+    assert true_iqm(DISTRIBUTIONS[name]) == pytest.approx(
+        scipy.stats.trim_mean(sample, 0.25), abs=0.03
+    )
+    assert true_iqm(DISTRIBUTIONS["normal"]) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_percentile_bootstrap_under_covers_at_five_seeds_and_less_with_more():
+    normal, bimodal = DISTRIBUTIONS["normal"], DISTRIBUTIONS["bimodal"]
+    assert 0.87 < coverage(normal, 5, trials=500, reps=500) < 0.93  # nominal: 0.95
+    assert coverage(bimodal, 5, trials=500, reps=500) < 0.88
+    assert coverage(normal, 40, trials=300, reps=500) > 0.92  # nearer 0.95 with more seeds
