@@ -378,6 +378,13 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
     np.testing.assert_array_equal(reached.mean(axis=0), [0, 0.25, 0.5, 0.5, 0.75, 0.75])
 
 
+def test_the_readme_points_to_the_thresholds_instead_of_copying_them():
+    readme = (PLOTS / "README.md").read_text()
+    assert "`THRESHOLDS` in `plots/analyze.py`" in readme
+    for env_id in analyze.THRESHOLDS:
+        assert f"| {env_id} |" not in readme
+
+
 def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
     assert analyze.flag_warnings(analyze.in_order(pool_runs([sweep])[0])) == []
     root = str(tmp_path / "mixed")

@@ -4,9 +4,9 @@ the 95% percentile bootstrap intervals cover less than 95% at the sweep's seed c
 import numpy as np
 import pytest
 import scipy.stats
-import test_analysis  # noqa: F401  (first: it puts plots/ on sys.path)
+from test_analysis import PLOTS  # first: it puts plots/ on sys.path
 
-from bootstrap_coverage import DISTRIBUTIONS, coverage, draw, true_iqm
+from bootstrap_coverage import DISTRIBUTIONS, SEEDS, coverage, draw, true_iqm
 
 
 @pytest.mark.parametrize("name", DISTRIBUTIONS)
@@ -23,3 +23,10 @@ def test_the_percentile_bootstrap_under_covers_at_five_seeds_and_less_with_more(
     assert 0.87 < coverage(normal, 5, trials=500, reps=500) < 0.93  # nominal: 0.95
     assert coverage(bimodal, 5, trials=500, reps=500) < 0.88
     assert coverage(normal, 40, trials=300, reps=500) > 0.92  # nearer 0.95 with more seeds
+
+
+def test_the_readme_quotes_the_coverage_for_the_sweeps_seed_counts():
+    text = (PLOTS / "README.md").read_text()
+    assert "python plots/bootstrap_coverage.py" in text
+    for n in SEEDS:
+        assert f"| {n} | normal |" in text and f"| {n} | bimodal |" in text
