@@ -45,12 +45,15 @@ from estimators import (  # noqa: E402
     stratified_bootstrap_ci,
 )
 from run_folders import (  # noqa: E402
+    EquivalenceError,
     RunError,
     choose_group,
     find_run_dirs,
+    identify,
     load_run,
     pool_runs,
     read_columns,
+    read_equivalences,
     refusal,
 )
 
@@ -105,7 +108,7 @@ def load_anchor(anchor_env_id, path=None):
     return Anchor(anchor_env_id, steps, returns, [name[len("rew:") :] for name in seeds])
 
 
-def pool_including_running(folders, allow_no_provenance=False):
+def pool_including_running(folders, equivalences):
     """pool_runs, except that a run short of its total_timesteps is used as far as it has got:
     every other check of run_folders.refusal still applies, and runs pool by the same rules
     (their config.json, total_timesteps included, so a run in progress pools with the finished
@@ -125,10 +128,11 @@ def pool_including_running(folders, allow_no_provenance=False):
         reached = int(steps[-1]) if len(steps) else 0
         # Judge the run as if it had been meant to stop where it is: only completeness is waived.
         as_finished = dataclasses.replace(run, config={**run.config, "total_timesteps": reached})
-        reason = refusal(as_finished, allow_no_provenance) if reached else "eval.csv is empty"
+        reason = refusal(as_finished) if reached else "eval.csv is empty"
         if reason:
             refused.append((path, reason))
         else:
+            identify(run, equivalences)
             candidates[run.env_id, run.script].append(run)
     pools = defaultdict(dict)
     for (env_id, script), runs in sorted(candidates.items()):
@@ -302,11 +306,6 @@ def parse_args(argv):
         action="store_true",
         help="also use runs short of their total_timesteps, up to the step each has reached",
     )
-    parser.add_argument(
-        "--allow-no-provenance",
-        action="store_true",
-        help="use runs whose config.json has no provenance (runs older than the sweep runner)",
-    )
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
     return parser.parse_args(argv)
@@ -321,10 +320,14 @@ def main(argv=None):
         fail(f"no such folder: {missing[0]}")
     if args.reps < 1:
         fail(f"--reps must be at least 1, got {args.reps}")
+    try:
+        equivalences = read_equivalences()
+    except EquivalenceError as error:
+        fail(str(error))
     if args.include_running:
-        pools, refused = pool_including_running(args.folders, args.allow_no_provenance)
+        pools, refused = pool_including_running(args.folders, equivalences)
     else:
-        pools, refused = pool_runs(args.folders, args.allow_no_provenance)
+        pools, refused = pool_runs(args.folders, equivalences)
     for path, reason in refused:
         print(f"skip {path}: {reason}", file=sys.stderr)
     pools = anchored_pools(pools)
