@@ -12,6 +12,7 @@ body taken from the student's file, so a mistake in one part fails that part and
 
 import ast
 import re
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +34,33 @@ GIVEN = {
     "log beta, the importance weights": "the names of progress.csv's PER columns",
 }
 SUMTREE_PARTS = ("_set_leaves", "_find_leaves", "_sample_leaves")  # SumTree's update, find, sample
+
+# What the rest of its file reads from each part: the stub's comment says it, and
+# coursework/checks.py checks it before the formulas. Both PER scripts have these nine parts.
+INTERFACE = {
+    1: "self.priorities (the priority structure) and self.max_priority (the running maximum "
+    "priority, 1 at first): add, sample, update_priorities and the log read them.",
+    2: "no new name; the priority of slot self.pos in self.priorities, which sample reads.",
+    3: "sample(batch_size, beta) returns (batch, weights, indices): weights a float32 tensor of "
+    "shape (batch_size,), indices the slots drawn. update_priorities(indices, td_errors) writes "
+    "the new priorities and raises self.max_priority.",
+    4: "rb, the ReplayBuffer: the loop calls rb.add, rb.sample and rb.update_priorities and logs "
+    "rb.max_priority.",
+    5: "beta, a float: the loop passes it to rb.sample and the log writes it.",
+    6: "batch (the critic and the actor read it), weights (the loss) and indices (the new "
+    "priorities, the replay diagnostics).",
+    7: "qf_loss, a scalar tensor: the loop calls qf_loss.backward() and logs it.",
+    8: 'updates["mean_weight"], one entry per update (the batch\'s weights): the episode\'s row '
+    "averages it and part 9 reads it.",
+    9: 'row["beta"], row["max_priority"] and row["ess"]: progress.write(row) writes them.',
+}
+PROPORTIONAL_INTERFACE = {1: INTERFACE[1] + " Also self.alpha and self.eps, which add and "
+                          "update_priorities read."}
+SUMTREE_INTERFACE = {
+    1: "nothing returned: it writes tree in place; SumTree.total, find and sample read the sums.",
+    2: "an int64 array of leaf indices, one per value: SumTree.find calls it.",
+    3: "an int64 array of len(uniforms) leaf indices: SumTree.sample calls it.",
+}
 
 
 @dataclass
@@ -69,6 +97,23 @@ def is_given(description):
 def raise_line(indent, label, number):
     """The stub's line: the part's description stands above it (its PER-BEGIN or docstring)."""
     return f'{indent}raise NotImplementedError("{label} part {number}")'
+
+
+def interface_of(reference, number):
+    """What the rest of the file reads from part `number` of `reference` (INTERFACE)."""
+    if reference == SUMTREE:
+        return SUMTREE_INTERFACE[number]
+    if reference == "ddpg_per_proportional.py":
+        return PROPORTIONAL_INTERFACE.get(number, INTERFACE[number])
+    return INTERFACE[number]
+
+
+def interface_comment(indent, reference, number):
+    """The stub's comment lines: what the rest of the file reads from this part."""
+    label = "Returns" if reference == SUMTREE else "Leaves for the rest of the file"
+    text = f"{label}: {interface_of(reference, number)}"
+    width = 100 - len(indent) - 2
+    return [f"{indent}# {line}" for line in textwrap.wrap(text, width)]
 
 
 def fence_parts(lines, name):
@@ -128,19 +173,21 @@ def indent_of(line):
     return line[: len(line) - len(line.lstrip())]
 
 
-def stub_body(lines, part, label):
-    """The stub of a part: its def lines and docstrings kept, each body one raise."""
+def stub_body(lines, part, reference):
+    """The stub of a part: its def lines and docstrings kept, each body one raise, and above
+    them a comment naming what the rest of the file reads from the part."""
+    label = "sumtree" if reference == SUMTREE else "PER"
     body = lines[part.start : part.end]
+    indent = indent_of(next(line for line in body if line.strip()))
+    comment = interface_comment(indent, reference, part.number)
     if label == "sumtree":
-        indent = indent_of(next(line for line in body if line.strip()))
-        return [raise_line(indent, label, part.number)]
+        return comment + [raise_line(indent, label, part.number)]
     base = min(len(indent_of(line)) for line in body if line.strip())
     code = "\n".join(line[base:] for line in body)
     functions = [node for node in ast.parse(code).body if isinstance(node, ast.FunctionDef)]
     if not functions:
-        indent = indent_of(next(line for line in body if line.strip()))
-        return [raise_line(indent, label, part.number)]
-    stub = []
+        return comment + [raise_line(indent, label, part.number)]
+    stub = comment
     for node in functions:
         first = node.body[0]
         keep = first.end_lineno if ast.get_docstring(node) else first.lineno - 1
@@ -155,9 +202,25 @@ def stub_body(lines, part, label):
 def assignment_text(reference):
     """A reference file (a name in REPO) with every part replaced by its stub."""
     lines = read_lines(REPO / reference)
-    label = "sumtree" if reference == SUMTREE else "PER"
     parts = find_parts(lines, reference)
-    return "\n".join(splice(lines, parts, {p.number: stub_body(lines, p, label) for p in parts}))
+    return "\n".join(splice(lines, parts, {p.number: stub_body(lines, p, reference) for p in parts}))
+
+
+def dedented(lines):
+    """A part's lines as code at column 0: the indent of its least indented code line removed,
+    comment lines indented less than that blanked (they would break the parse)."""
+    code = [line for line in lines if line.strip() and not line.strip().startswith("#")]
+    base = min((len(indent_of(line)) for line in code), default=0)
+    return "\n".join(line[base:] if not line[:base].strip() else "" for line in lines)
+
+
+def normalised(lines):
+    """A part's code with whitespace, comments and layout normalised away (its AST), or None
+    if it does not parse."""
+    try:
+        return ast.dump(ast.parse(dedented(lines)))
+    except SyntaxError:
+        return None
 
 
 def splice(lines, parts, bodies):
@@ -189,10 +252,14 @@ class Answer:
         part = self.parts[number - 1]
         return not any(line.strip() == part.stub_line for line in self.body(number))
 
-    def same_as_reference(self, number):
+    def reference_body(self, number):
         ref = self.reference_parts[number - 1]
-        theirs = [line.rstrip() for line in self.body(number)]
-        return theirs == [line.rstrip() for line in self.reference_lines[ref.start : ref.end]]
+        return self.reference_lines[ref.start : ref.end]
+
+    def same_as_reference(self, number):
+        """Whether the part is the reference's code, up to whitespace, comments and layout."""
+        theirs = normalised(self.body(number))
+        return theirs is not None and theirs == normalised(self.reference_body(number))
 
     def hybrid(self, numbers):
         """The reference file with the parts `numbers` taken from the student's file."""
