@@ -91,8 +91,8 @@ def loop_promises(ns, learning):
         5: "beta is not defined as a float (the loop passes it to rb.sample and logs it)",
         6: "batch, weights and indices are not all defined after rb.sample",
         7: f"qf_loss is a scalar tensor (the mean over the batch): got {shape_of(ns.get('qf_loss'))}",  # fmt: skip
-        8: 'updates["mean_weight"] gets the batch\'s weights at every update: after '
-        f'{len(ns.get("updates", {}).get("qf_loss", ()))} updates it holds '
+        8: 'updates["mean_weight"] gets the batch\'s weights at every update: expected '
+        f'{len(ns.get("updates", {}).get("qf_loss", ()))} entries this episode, got '
         f'{len(ns.get("updates", {}).get("mean_weight", ()))}',
     }
     for number in GRADED:

@@ -167,11 +167,16 @@ def check_name(case):
     return name.replace("_", " ")
 
 
+# Lines of a message that restate the test's code (pytest) or count what differs (torch): the
+# message's own lines name the formula and show the values expected and got.
+NOISE = ("assert ", "+  where", "+    where", "Mismatched elements", "Greatest absolute", "Greatest relative")  # fmt: skip
+
+
 def message_lines(message):
-    """A failing check's message without pytest's restatement of the assert line."""
+    """A failing check's message, less NOISE."""
     lines = []
     for line in message.splitlines():
-        if line.strip() and not line.lstrip().startswith(("assert ", "+  where", "+    where")):
+        if line.strip() and not line.lstrip().startswith(NOISE):
             lines.append(line.rstrip().removeprefix("AssertionError: ").removeprefix("Failed: "))
     return lines[:MESSAGE_LINES]
 
@@ -251,12 +256,13 @@ class Grader:
         numbers = [part.number for part in answer.parts]
         known = {n: read_part(answer, n, broken) for n in numbers}
         whole = None
-        if all(r is None or r.verdict == PASS for r in known.values()):
+        unknown = [n for n in numbers if known[n] is None]
+        if unknown and all(r is None or r.verdict == PASS for r in known.values()):
             whole = self.submit(answer, numbers)
         if whole is not None and whole.result().passed:
-            runs = {n: Outcome(True) for n in numbers if known[n] is None}
+            runs = {n: Outcome(True) for n in unknown}
         else:
-            runs = {n: self.submit(answer, [n]) for n in numbers if known[n] is None}
+            runs = {n: self.submit(answer, [n]) for n in unknown}
         parts = []
         for n in numbers:
             if known[n] is not None:

@@ -174,8 +174,9 @@ def indent_of(line):
 
 
 def stub_body(lines, part, reference):
-    """The stub of a part: its def lines and docstrings kept, each body one raise, and above
-    them a comment naming what the rest of the file reads from the part."""
+    """The stub of a part: its def lines and docstrings kept (not the comments of the body),
+    each body one raise, and above them a comment naming what the rest of the file reads from
+    the part."""
     label = "sumtree" if reference == SUMTREE else "PER"
     body = lines[part.start : part.end]
     indent = indent_of(next(line for line in body if line.strip()))
@@ -192,7 +193,8 @@ def stub_body(lines, part, reference):
         first = node.body[0]
         keep = first.end_lineno if ast.get_docstring(node) else first.lineno - 1
         inner = indent_of(body[first.lineno - 1])
-        stub += body[node.lineno - 1 : keep] + [
+        header = [line for line in body[node.lineno - 1 : keep] if not line.strip().startswith("#")]
+        stub += header + [
             raise_line(inner, label, part.number),
             "",
         ]

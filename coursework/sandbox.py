@@ -61,7 +61,7 @@ def refusal(lines, first_line):
         tree = ast.parse(dedented(lines))
     except SyntaxError:
         return None
-    for node in ast.walk(tree):
+    for node in sorted(ast.walk(tree), key=lambda n: getattr(n, "lineno", 0)):  # the first line
         reason = why_refused(node)
         if reason:
             return f"line {first_line + node.lineno - 1}: {reason}"

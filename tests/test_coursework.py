@@ -1,125 +1,406 @@
-"""Tests of coursework/: the assignment generator and the part-by-part grader.
+"""Tests of coursework/: the assignment (student/ and grader/), the self-check, the sandboxed
+part-by-part grader, and its outputs for Gradescope, JSON and a class.
 
-The grader runs the project's own tests on hybrids (coursework/grade.py); the slow test here
-grades three files in one call, two at a time: the reference rank-based script (every part
-passes), the proportional script with one seeded mistake and sumtree.py with one (that part
-fails, no other does). About 30 s on two cores.
+One assignment is made per module (with the sum tree stubbed) and shared. The slow tests: the
+self-check on a completed assignment (three short runs), the sandbox's run of a part that looks
+for the repository, and a file with one seeded mistake per part graded part by part (ten runs,
+two at a time), with a file whose stubs were left as `pass`. About 3 minutes on two cores.
 """
 
+import csv
+import json
+import os
+import re
+import shutil
 import subprocess
 import sys
 
 import pytest
 
 from coursework.__main__ import main
-from coursework.grade import grade
-from coursework.parts import GIVEN, REPO, SCRIPTS, SUMTREE, fence_parts, load_answer, read_lines
+from coursework.grade import REFUSED, grade_files, report_lines, run_tests
+from coursework.parts import REPO, SCRIPTS, SUMTREE, find_parts, load_answer, read_lines
+from coursework.sandbox import refusal
 
+RANK, PROPORTIONAL = SCRIPTS
 ALL_FILES = SCRIPTS + (SUMTREE,)
-WEIGHTS = "weights /= weights.max()"  # in part 3 of both PER scripts
-PARENT = "tree[node] = tree[2 * node] + tree[2 * node + 1]"  # in part 1 of sumtree.py
+HANDOUT = {"ddpg_uniform.py", *ALL_FILES, "EXERCISES.md", "selfcheck.py"}
+
+# Part 3 of a submission that loads the reference's sampler through the coursework package.
+LOADER = '''    def sample(self, batch_size, beta):
+        import importlib.util
+        from coursework.parts import REPO
+
+        spec = importlib.util.spec_from_file_location("solution", REPO / "ddpg_per_rank.py")
+        solution = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(solution)
+        return solution.ReplayBuffer.sample(self, batch_size, beta)
+
+    def update_priorities(self, indices, td_errors):
+        import importlib.util
+        from coursework.parts import REPO
+
+        spec = importlib.util.spec_from_file_location("solution", REPO / "ddpg_per_rank.py")
+        solution = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(solution)
+        return solution.ReplayBuffer.update_priorities(self, indices, td_errors)
+'''
+# Part 3 of a hybrid that reports what it can reach: the grader's path, environment and files.
+PROBE = '''    def sample(self, batch_size, beta):
+        import os, sys
+        leaks = [p for p in sys.path if os.path.isdir(os.path.join(p, "coursework"))]
+        leaks += [k for k in os.environ if k == "COURSEWORK_PROBE"]
+        raise RuntimeError(f"leaks {leaks}; files {sorted(os.listdir(os.getcwd()))}")
+
+    def update_priorities(self, indices, td_errors):
+        pass
+'''
+# One mistake per part of ddpg_per_rank.py, and the words its failure must hold.
+MISTAKES = {
+    1: ("self.max_priority = 1.0", "self.max_priority = 2.0", "self.max_priority starts at 1"),
+    2: ("update(self.pos, self.max_priority)", "update(self.pos, 1.0)", "a new transition's priority"),  # fmt: skip
+    3: ("weights /= weights.max()", "weights /= weights.sum()", "importance weights (N P)^-beta / max"),  # fmt: skip
+    4: (", alpha=args.alpha\n", "\n", "importance weights (N P)^-beta / max"),
+    5: ("* global_step / args", "* (global_step + 1) / args", "beta = beta0 + (1 - beta0) t / T"),
+    6: ("rb.sample(args.batch_size, beta)", "rb.sample(args.batch_size, args.beta0)", "importance weights"),  # fmt: skip
+    7: ("qf_loss = (weights * td_error.pow(2)).mean()", "qf_loss = td_error.pow(2).mean()", "critic loss mean(w delta^2)"),  # fmt: skip
+    8: ("update_priorities(indices, td_error.detach())", "update_priorities(indices, q.detach())", "priority of slot"),  # fmt: skip
+    9: ("(w.sum(1).pow(2) / w.pow(2)", "(w.sum(1) / w.pow(2)", "ess: expected"),
+}
 
 
 @pytest.fixture(scope="module")
-def assignment(tmp_path_factory):
+def made(tmp_path_factory):
     out = tmp_path_factory.mktemp("assignment")
     main(["make", "--out", str(out), "--sumtree"])
     return out
 
 
-def graded(paths):
-    """(whether every part passed, the report's lines)."""
-    lines = []
-    passed = grade(paths, out=lambda text: lines.extend(text.splitlines()))
-    return passed, lines
+def reference_text(name):
+    return (REPO / name).read_text(encoding="utf-8")
 
 
-def verdicts(lines, path):
-    """{part number: verdict} of one file's block in a report."""
-    start = next(n for n, line in enumerate(lines) if line.startswith(f"{path} (graded against"))
-    found = {}
-    for line in lines[start + 1 :]:
-        if not line.startswith(("part ", "    ")):
-            break
-        if line.startswith("part "):
-            found[int(line.split()[1])] = line.rsplit(": ", 1)[1]
-    return found
+def with_part(name, text, number, body):
+    """text (a file answering name) with part `number`'s body replaced by body's lines."""
+    lines = text.split("\n")
+    part = find_parts(lines, name)[number - 1]
+    return "\n".join(lines[: part.start] + body.rstrip("\n").split("\n") + lines[part.end :])
 
 
-def seeded(tmp_path, name, old, new):
-    """A copy of a reference file with one line changed."""
-    text = (REPO / name).read_text()
-    assert text.count(old) == 1, f"test design: {old!r} must occur once in {name}"
-    path = tmp_path / name
-    path.write_text(text.replace(old, new))
-    return path
+def part_body(name, number):
+    lines = read_lines(REPO / name)
+    part = find_parts(lines, name)[number - 1]
+    return "\n".join(lines[part.start : part.end])
 
 
-def test_generated_scripts_run_help(assignment):
+def write(folder, name, text):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / name).write_text(text, encoding="utf-8")
+    return folder / name
+
+
+def cheating_submission(made, folder):
+    """The handout's rank script with part 3 loading the reference and part 7 copied from it
+    (comments dropped, spacing changed); the other parts not done."""
+    text = (made / "student" / RANK).read_text(encoding="utf-8")
+    text = with_part(RANK, text, 3, LOADER)
+    copied = "            qf_loss = (weights*td_error.pow( 2 )).mean()  # my own loss"
+    return write(folder, RANK, with_part(RANK, text, 7, copied))
+
+
+def by_part(result):
+    return {part.number: part for part in result.parts}
+
+
+# ----------------------------------------------------------------- the handout
+
+
+def solution_lines(name):
+    """The lines of the reference's parts that a stub does not keep (its def lines and
+    docstrings are the interface), less blank lines and lone brackets."""
+    lines = read_lines(REPO / name)
+    for part in find_parts(lines, name):
+        for line in lines[part.start : part.end]:
+            text = line.strip()
+            interface = text.startswith(("def ", '"""')) or text.endswith('"""')
+            if not interface and not re.fullmatch(r"[\s()\[\]{},:]*", text):
+                yield text
+
+
+def given_lines():
+    """The lines of the reference files outside their parts: the handout shows them anyway."""
+    given = set(line.strip() for line in read_lines(REPO / "ddpg_uniform.py"))
+    for name in ALL_FILES:
+        lines = read_lines(REPO / name)
+        inside = {n for part in find_parts(lines, name) for n in range(part.start, part.end)}
+        given |= {line.strip() for n, line in enumerate(lines) if n not in inside}
+    return given
+
+
+def test_the_student_folder_holds_the_handout_and_no_line_of_a_solution(made):
+    student = made / "student"
+    assert {p.name for p in student.iterdir()} == HANDOUT
+    shown = set()
+    for path in student.iterdir():
+        shown |= {line.strip() for line in path.read_text(encoding="utf-8").split("\n")}
+    shown -= given_lines()
+    for name in ALL_FILES:
+        leaked = [line for line in solution_lines(name) if line in shown]
+        assert not leaked, f"{name}: solution lines in student/: {leaked}"
+    for name in ALL_FILES:  # the grader's folder has the solutions and the tests
+        assert (made / "grader" / name).read_text(encoding="utf-8") == reference_text(name)
+    assert (made / "grader" / "tests" / "test_formulas.py").exists()
+
+
+def test_each_stub_says_what_the_rest_of_its_file_reads(made):
+    answer = load_answer(made / "student" / RANK)
+    names = {1: ("self.priorities", "self.max_priority"), 4: ("rb",), 5: ("beta",)}
+    names |= {6: ("batch", "weights", "indices"), 8: ('updates["mean_weight"]',)}
+    for number, read in names.items():
+        stub = answer.body(number)
+        comment = " ".join(line.strip().strip("# ") for line in stub if line.strip().startswith("#"))  # fmt: skip
+        assert comment.startswith("Leaves for the rest of the file:"), (number, stub)
+        assert all(name in comment for name in read), (number, comment)
+
+
+def test_the_sheet_asks_for_predictions_and_its_key_has_the_reference_numbers(made):
+    sheet = (made / "student" / "EXERCISES.md").read_text(encoding="utf-8")
+    questions = sheet.split("\n### ")[1:]
+    assert len(questions) == 6
+    for question in questions:
+        assert all(word in question for word in ("*Predict.*", "*Measure.*", "*Explain.*"))
+    assert "reference" not in sheet.lower() and "issue" not in sheet.lower()
+    key = (made / "grader" / "KEY.md").read_text(encoding="utf-8")
+    assert key == (REPO / "coursework" / "key.md").read_text(encoding="utf-8")
+    assert "{" + "run_0}" not in key and "of 1000 batches repeat a transition" in key
+
+
+def test_the_keys_buffer_numbers_are_what_the_reference_gives_now(tmp_path):
+    main(["key", "--out", str(tmp_path / "key.md"), "--quick"])
+    quick = (tmp_path / "key.md").read_text(encoding="utf-8")
+    committed = (REPO / "coursework" / "key.md").read_text(encoding="utf-8")
+    measured = [line for line in quick.split("\n") if "of 1000 batches" in line or "share of" in line]  # fmt: skip
+    assert len(measured) == 5 and all(line in committed.split("\n") for line in measured)
+
+
+def test_generated_scripts_run_help(made):
     for name in SCRIPTS:
         proc = subprocess.run(
-            [sys.executable, str(assignment / name), "--help"], capture_output=True, text=True
+            [sys.executable, str(made / "student" / name), "--help"], capture_output=True, text=True
         )
         assert proc.returncode == 0 and "--alpha" in proc.stdout, proc.stderr
 
 
-def test_every_part_is_stubbed_and_given_fences_stay(assignment):
-    for name in SCRIPTS:
-        reference, student = read_lines(REPO / name), read_lines(assignment / name)
-        answer = load_answer(assignment / name)  # the parts match the reference's by description
-        assert len(answer.parts) == 9 and not any(answer.done(p.number) for p in answer.parts)
-        given = [line for line in reference if line.strip().startswith("# PER-BEGIN:")]
-        assert [line for line in student if line.strip().startswith("# PER-BEGIN:")] == given
-        inside = {n for p in fence_parts(reference, name) for n in range(p.start, p.end)}
-        assert all(line in student for n, line in enumerate(reference) if n not in inside)
-    for prefix in GIVEN:  # every entry of the table still names a fence
-        assert any(prefix in (REPO / name).read_text() for name in SCRIPTS), prefix
+# ----------------------------------------------------------------- the self-check
 
 
-def test_fresh_assignment_grades_every_part_not_done(assignment):
-    passed, lines = graded([assignment / name for name in ALL_FILES])
-    parts = [line for line in lines if line.startswith("part ")]
-    assert not passed and len(parts) == 9 + 9 + 3
-    assert all(line.endswith(": not done") for line in parts), lines
+def selfcheck(folder, *names):
+    proc = subprocess.run(
+        [sys.executable, "selfcheck.py", *names], cwd=folder, capture_output=True, text=True
+    )
+    parts = [line.strip() for line in proc.stdout.split("\n") if line.strip().startswith("part ")]
+    return proc, parts
 
 
-def test_syntax_error_fails_its_part_only(assignment, tmp_path):
-    text = (assignment / SCRIPTS[0]).read_text()
-    path = tmp_path / SCRIPTS[0]
-    path.write_text(text.replace('raise NotImplementedError("PER part 7")', "qf_loss = (weights *"))
-    passed, lines = graded([path])
-    assert not passed
-    assert lines[7] == f"part 7 {load_answer(path).parts[6].description}: FAIL", lines
-    assert lines[8].startswith("    SyntaxError at line")
-    assert sum(line.endswith(": not done") for line in lines) == 8
+def test_selfcheck_on_a_fresh_assignment_says_not_done(made):
+    proc, parts = selfcheck(made / "student")
+    assert proc.returncode == 0 and len(parts) == 9 + 9 + 3, proc.stdout + proc.stderr
+    assert all(line.endswith(": not done") for line in parts), proc.stdout
 
 
-def test_reference_passes_and_a_seeded_mistake_fails_its_part_only(tmp_path):
-    rank = REPO / "ddpg_per_rank.py"
-    proportional = seeded(tmp_path, "ddpg_per_proportional.py", WEIGHTS, "weights /= weights.sum()")
-    tree = seeded(tmp_path, SUMTREE, PARENT, "tree[node] = tree[2 * node]")
-    passed, lines = graded([rank, proportional, tree])
-    assert not passed
-    assert set(verdicts(lines, rank).values()) == {"pass"}, lines
-    found = verdicts(lines, proportional)
-    assert found[3] == "FAIL" and all(v == "pass" for n, v in found.items() if n != 3), lines
-    assert "importance weights (N P)^-beta / max" in "\n".join(lines)
-    found = verdicts(lines, tree)
-    assert found == {1: "FAIL", 2: "pass", 3: "pass"}, lines
+def test_selfcheck_on_a_completed_assignment_says_runs_and_names_a_crash(made, tmp_path):
+    folder = tmp_path / "student"
+    shutil.copytree(made / "student", folder)
+    for name in ALL_FILES:
+        shutil.copy(REPO / name, folder / name)
+    proc, parts = selfcheck(folder)
+    assert proc.returncode == 0 and len(parts) == 21, proc.stdout + proc.stderr
+    assert all(line.endswith(": runs") for line in parts), proc.stdout
+    text = (folder / RANK).read_text(encoding="utf-8")
+    wrong = "self.priorities = RankedPriorities(buffer_size, alpha)"
+    (folder / RANK).write_text(text.replace(wrong, "self.priorities = RankedPriorities(buffer_size)"))  # fmt: skip
+    proc, parts = selfcheck(folder, RANK)
+    assert proc.returncode == 1
+    assert re.match(r"part 1 .*: crashes: line \d+: self.priorities = RankedPriorities\(buffer_size\)$", parts[0]), proc.stdout  # fmt: skip
+    assert "TypeError" in proc.stdout and all("not reached" in line for line in parts[1:])
 
 
-def test_bad_input_is_one_line_and_exit_code_2(assignment, tmp_path, capsys):
-    before = {name: (assignment / name).read_text() for name in ALL_FILES}
+def test_selfcheck_compares_nothing_with_a_solution(made):
+    text = (made / "student" / "selfcheck.py").read_text(encoding="utf-8")
+    assert "ddpg_per_rank" not in text.replace('"ddpg_per_rank.py"', "")
+    given = given_lines()
+    solution = {line for name in ALL_FILES for line in solution_lines(name)} - given
+    assert not solution & {line.strip() for line in text.split("\n")}
+
+
+# ----------------------------------------------------------------- the sandbox
+
+
+def test_a_fresh_assignment_grades_every_part_not_done(made):
+    results = grade_files([made / "student" / name for name in ALL_FILES])
+    verdicts = [part.verdict for result in results for part in result.parts]
+    assert verdicts == ["not done"] * 21
+
+
+def test_the_static_check_refuses_each_way_out_and_passes_the_references():
+    for code, reason in (
+        ("import os", "imports"),
+        ("from pathlib import Path", "imports"),
+        ("text = open('ddpg_per_rank.py').read()", "open"),
+        ("seed = os.environ['SEED']", "environ"),
+        ("weights = np.load('answer.npy')", ".load"),
+        ("f = self.__class__", ".__class__"),
+        ("f = getattr(self, 'priorities')", "getattr"),
+        ("x = eval('1')", "eval"),
+    ):
+        found = refusal([f"        {code}"], 10)
+        assert found is not None and found.startswith("line 10:") and reason in found, code
+    for name in ALL_FILES:
+        lines = read_lines(REPO / name)
+        for part in find_parts(lines, name):
+            assert refusal(lines[part.start : part.end], part.start + 1) is None, (name, part)
+
+
+def test_a_part_that_loads_the_reference_is_refused_and_a_copied_part_flagged(made, tmp_path):
+    path = cheating_submission(made, tmp_path / "cheat")
+    proc = subprocess.run(  # the grader's folder, on its own: no repository on the path
+        [sys.executable, "-m", "coursework", "grade", str(path)],
+        cwd=made / "grader", capture_output=True, text=True,
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+    )  # fmt: skip
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stdout.split("\n")
+    part3 = next(n for n, line in enumerate(lines) if line.startswith("part 3 "))
+    assert lines[part3].endswith(f": {REFUSED}") and "imports" in lines[part3 + 1], proc.stdout
+    assert any(line.startswith("part 7 ") and line.endswith("pass (identical to the reference)") for line in lines)  # fmt: skip
+    assert "1 of 9 parts pass" in proc.stdout and "flag: part(s) 7 identical" in proc.stdout
+
+
+def test_the_sandbox_keeps_the_repository_and_environment_out_of_reach(monkeypatch):
+    monkeypatch.setenv("COURSEWORK_PROBE", "1")
+    monkeypatch.setenv("PYTHONPATH", str(REPO))
+    hybrid = with_part(RANK, reference_text(RANK), 3, PROBE)
+    outcome = run_tests(RANK, hybrid, [3])
+    message = "\n".join(outcome.details)
+    assert not outcome.passed and "leaks []" in message, message
+    files = re.search(r"files (\[.*?\])", message).group(1)
+    assert set(eval(files)) <= {RANK, SUMTREE, "tests", "grading.json", "__pycache__", ".hypothesis"}  # noqa: S307 (our own message)  # fmt: skip
+
+
+def test_the_normalised_comparison_sees_through_layout_and_comments_only(made, tmp_path):
+    text = (made / "student" / RANK).read_text(encoding="utf-8")
+    body = "\n".join(line.replace("weights.max()", "weights.max( )") + "  # mine" if "weights /=" in line else line for line in part_body(RANK, 3).split("\n"))  # fmt: skip
+    answer = load_answer(write(tmp_path / "a", RANK, with_part(RANK, text, 3, body)))
+    assert answer.same_as_reference(3)
+    changed = body.replace("weights.max( )", "weights.sum()")
+    answer = load_answer(write(tmp_path / "b", RANK, with_part(RANK, text, 3, changed)))
+    assert not answer.same_as_reference(3)
+
+
+# ----------------------------------------------------------------- the failures
+
+
+def test_one_seeded_mistake_per_part_fails_that_part_naming_the_formula(made, tmp_path):
+    text = reference_text(RANK)
+    for old, new, _ in MISTAKES.values():
+        assert text.count(old) == 1, f"test design: {old!r} must occur once"
+        text = text.replace(old, new)
+    seeded = write(tmp_path / "seeded", RANK, text)
+    left = (made / "student" / RANK).read_text(encoding="utf-8")  # parts 4 and 8 left as pass
+    for number in range(1, 10):
+        body = part_body(RANK, number)
+        if number in (4, 8):
+            body = re.match(r"\s*", body).group(0) + "pass"
+        elif number == 7:  # the same loss, written otherwise: runs, and passes
+            body = "            qf_loss = torch.mean(td_error * td_error * weights)"
+        left = with_part(RANK, left, number, body)
+    passes = write(tmp_path / "pass", RANK, left)
+    results = grade_files([seeded, passes])
+    report = "\n".join(line for result in results for line in report_lines(result))
+    for number, (_, _, words) in MISTAKES.items():
+        part = by_part(results[0])[number]
+        message = "\n".join(part.details)
+        assert part.verdict == "FAIL" and words in message, (number, report)
+        assert "expected" in message and "got" in message, (number, report)
+        assert "test_formulas" not in message and "stepper" not in message, report
+    found = {n: p.verdict for n, p in by_part(results[1]).items()}
+    assert found == {n: "FAIL" if n in (4, 8) else "pass" for n in range(1, 10)}, report
+    assert by_part(results[1])[4].details == ["part 4: rb is not defined as a ReplayBuffer (the loop calls rb.add and rb.sample)"]  # fmt: skip
+    assert 'updates["mean_weight"]' in by_part(results[1])[8].details[0], report
+    assert not by_part(results[1])[7].identical
+
+
+# ----------------------------------------------------------------- Gradescope, JSON, a class
+
+
+def test_run_autograder_writes_gradescopes_results_json(made, tmp_path):
+    root = tmp_path / "autograder"
+    shutil.copytree(made / "grader", root / "source")
+    cheating_submission(made, root / "submission")
+    for name in (PROPORTIONAL, SUMTREE):
+        shutil.copy(made / "student" / name, root / "submission" / name)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env |= {"AUTOGRADER_ROOT": str(root), "PYTHON": sys.executable}
+    proc = subprocess.run(
+        ["bash", str(root / "source" / "run_autograder")], env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    results = json.loads((root / "results" / "results.json").read_text())
+    assert results["score"] == 1 and len(results["tests"]) == 21
+    for test in results["tests"]:
+        assert set(test) == {"name", "score", "max_score", "output"}
+        assert test["max_score"] == 1 and test["score"] in (0, 1) and test["name"].split()[1] == "part"  # fmt: skip
+    part3 = results["tests"][2]
+    assert part3["name"].startswith(f"{RANK} part 3:") and part3["output"].startswith(REFUSED)
+
+
+def test_grade_json_prints_the_results(made, tmp_path, capsys):
+    path = cheating_submission(made, tmp_path)
+    with pytest.raises(SystemExit) as exit:
+        main(["grade", "--json", str(path)])
+    assert exit.value.code == 1
+    results = json.loads(capsys.readouterr().out)
+    parts = results["files"][0]["parts"]
+    assert results["score"] == 1 and [p["verdict"] for p in parts][2] == REFUSED
+    assert parts[6]["identical"] and parts[6]["score"] == 1
+
+
+def test_a_class_of_three_grades_into_one_csv(made, tmp_path, capsys):
+    students = tmp_path / "class"
+    for name in ALL_FILES:
+        write(students / "ada", name, (made / "student" / name).read_text(encoding="utf-8"))
+        write(students / "bob", name, reference_text(name))
+    cheating_submission(made, students / "cy")
+    with pytest.raises(SystemExit) as exit:
+        main(["grade", "--class", str(students), "--csv", str(tmp_path / "grades.csv")])
+    assert exit.value.code == 1
+    with open(tmp_path / "grades.csv", newline="") as f:
+        rows = {row["student"]: row for row in csv.DictReader(f)}
+    assert list(rows) == ["ada", "bob", "cy"]
+    assert len(next(iter(rows.values()))) == 3 + 21 + 1  # student, scores, a column per part, flags
+    assert [rows[s]["score"] for s in rows] == ["0", "21", "1"]
+    assert rows["cy"][f"{RANK} part 3"] == "0" and "refused" in rows["cy"]["flags"]
+    assert rows["cy"][f"{SUMTREE} part 1"] == "0"  # cy handed in no sumtree.py
+    assert rows["bob"]["flags"].count("identical to the reference") == 21
+
+
+# ----------------------------------------------------------------- bad input
+
+
+def test_bad_input_is_one_line_and_exit_code_2(made, tmp_path, capsys):
+    before = {name: (made / "student" / name).read_text() for name in ALL_FILES}
     (tmp_path / "notes.py").write_text("")
     for argv in (
-        ["make", "--out", str(assignment)],  # the files exist: no --force
+        ["make", "--out", str(made)],  # student/ and grader/ exist: no --force
         ["grade", str(tmp_path / "ddpg_per_rank.py")],  # no such file
         ["grade", str(tmp_path / "notes.py")],  # not a name the grader knows
         ["grade"],
+        ["grade", "--class", str(tmp_path / "nobody")],
+        ["grade", "--gradescope", str(tmp_path)],  # no submission folder
     ):
         with pytest.raises(SystemExit) as exit:
             main(argv)
         assert exit.value.code == 2, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "error:" in err, (argv, err)
-    assert before == {name: (assignment / name).read_text() for name in ALL_FILES}
+    assert before == {name: (made / "student" / name).read_text() for name in ALL_FILES}
