@@ -77,11 +77,12 @@ def buffer_promises(module, number):
             )
 
 
-def loop_promises(ns, learning):
-    """Parts 4-8, on the loop's names at the start of a step (`learning`: an update ran)."""
+def loop_promises(ns, learning, started=True):
+    """Parts 4-8, on the loop's names at the start of a step (`started`: a step ran before it;
+    `learning`: an update ran)."""
     promises = {
         4: lambda: "rb" in ns and isinstance(ns["rb"], ns["ReplayBuffer"]),
-        5: lambda: isinstance(ns.get("beta"), float),
+        5: lambda: not started or isinstance(ns.get("beta"), float),
         6: lambda: not learning or all(name in ns for name in ("batch", "weights", "indices")),
         7: lambda: not learning or (torch.is_tensor(ns.get("qf_loss")) and ns["qf_loss"].dim() == 0),  # fmt: skip
         8: lambda: len(ns["updates"].get("mean_weight", ())) == len(ns["updates"].get("qf_loss", ())),  # fmt: skip
@@ -152,7 +153,7 @@ class Watch:
         ns = sys._getframe(1).f_globals
         learning_starts = ns["args"].learning_starts
         for step in self.iterable:
-            loop_promises(ns, learning=step >= learning_starts)
+            loop_promises(ns, learning=step >= learning_starts, started=step > 0)
             yield step
         loop_promises(ns, learning=True)
 

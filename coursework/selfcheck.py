@@ -5,6 +5,7 @@ For each part of the files (by default every file of the assignment in this fold
     not done       it still raises NotImplementedError
     runs           a short run on a tiny environment went through it without an error
     crashes: ...   the run stopped with an error in it; the line and the error follow
+    stopped: ...   a call from it crashed in another part
     not reached    the run stopped before it (the line says where)
 
 A script runs for 48 steps on a tiny environment of episodes of 3 and 5 steps, in a scratch
@@ -116,7 +117,8 @@ def where(exception):
             frames.append((Path(tb.tb_frame.f_code.co_filename).name, tb.tb_lineno))
         tb = tb.tb_next
     file, line = frames[-1] if frames else (None, None)
-    return {"file": file, "line": line, "error": f"{type(exception).__name__}: {exception}"}
+    error = f"{type(exception).__name__}: {exception}"
+    return {"file": file, "line": line, "error": error, "callers": frames[:-1]}
 
 
 # ----------------------------------------------------------------- the report
@@ -191,7 +193,12 @@ def verdict(name, part, result, lines, parts_by_file):
     if error and error["file"] == name and first <= (error["line"] or 0) <= last:
         code = lines[error["line"] - 1].strip()
         return f"crashes: line {error['line']}: {code}\n        {error['error']}"
-    if any(first <= n <= last for n in result["ran"].get(name, ())):
+    callers = [line for file, line in (error or {}).get("callers", ()) if file == name]
+    calling = [line for line in callers if first <= line <= last]
+    if calling:
+        return f"stopped: the call at line {calling[-1]} crashed in {stopped_at(error, parts_by_file)}"  # fmt: skip
+    ran = [n for n in result["ran"].get(name, ()) if first <= n <= last]
+    if any(not lines[n - 1].strip().startswith(("def ", "@")) for n in ran):  # a def is no run
         return "runs"
     if error:
         return f"not reached (the run stopped at {stopped_at(error, parts_by_file)})"

@@ -179,7 +179,7 @@ def test_the_keys_buffer_numbers_are_what_the_reference_gives_now(tmp_path):
     main(["key", "--out", str(tmp_path / "key.md"), "--quick"])
     quick = (tmp_path / "key.md").read_text(encoding="utf-8")
     committed = (REPO / "coursework" / "key.md").read_text(encoding="utf-8")
-    measured = [line for line in quick.split("\n") if "of 1000 batches" in line or "share of" in line]  # fmt: skip
+    measured = [line for line in quick.split("\n") if line.startswith(("uniform:", "rank,", "|TD"))]
     assert len(measured) == 5 and all(line in committed.split("\n") for line in measured)
 
 
@@ -222,7 +222,9 @@ def test_selfcheck_on_a_completed_assignment_says_runs_and_names_a_crash(made, t
     proc, parts = selfcheck(folder, RANK)
     assert proc.returncode == 1
     assert re.match(r"part 1 .*: crashes: line \d+: self.priorities = RankedPriorities\(buffer_size\)$", parts[0]), proc.stdout  # fmt: skip
-    assert "TypeError" in proc.stdout and all("not reached" in line for line in parts[1:])
+    assert "TypeError" in proc.stdout, proc.stdout
+    assert "stopped: the call at line" in parts[3] and "crashed in ddpg_per_rank.py part 1" in parts[3]  # fmt: skip
+    assert all("not reached" in line for n, line in enumerate(parts[1:], 2) if n != 4), proc.stdout
 
 
 def test_selfcheck_compares_nothing_with_a_solution(made):
@@ -284,7 +286,7 @@ def test_the_sandbox_keeps_the_repository_and_environment_out_of_reach(monkeypat
     message = "\n".join(outcome.details)
     assert not outcome.passed and "leaks []" in message, message
     files = re.search(r"files (\[.*?\])", message).group(1)
-    assert set(eval(files)) <= {RANK, SUMTREE, "tests", "grading.json", "__pycache__", ".hypothesis"}  # noqa: S307 (our own message)  # fmt: skip
+    assert set(eval(files)) <= {RANK, SUMTREE, "tests", "grading.json", "__pycache__", ".hypothesis", ".benchmarks"}  # noqa: S307 (our own message)  # fmt: skip
 
 
 def test_the_normalised_comparison_sees_through_layout_and_comments_only(made, tmp_path):
@@ -321,7 +323,7 @@ def test_one_seeded_mistake_per_part_fails_that_part_naming_the_formula(made, tm
         part = by_part(results[0])[number]
         message = "\n".join(part.details)
         assert part.verdict == "FAIL" and words in message, (number, report)
-        assert "expected" in message and "got" in message, (number, report)
+        assert "expected" in message.lower() and "got" in message, (number, report)
         assert "test_formulas" not in message and "stepper" not in message, report
     found = {n: p.verdict for n, p in by_part(results[1]).items()}
     assert found == {n: "FAIL" if n in (4, 8) else "pass" for n in range(1, 10)}, report
