@@ -1,10 +1,12 @@
-"""Coursework cut from the PER fences: student copies of the PER scripts and a grader.
+"""Coursework cut from the PER fences: a handout, a self-check, a sandboxed grader, a key.
 
-    python -m coursework make --out DIR [--sumtree] [--force]
-    python -m coursework grade FILE [FILE ...]
+    python -m coursework make --out DIR [--sumtree] [--force]   # DIR/student/, DIR/grader/
+    python -m coursework grade FILE ... | --json FILE ... | --class DIR | --gradescope [ROOT]
+    python -m coursework key --out FILE [--quick]
 
 `parts` finds the parts (the fences that hold code to write, and with --sumtree the sum tree's
-loops), writes their stubs and puts one part of a student's file into the reference script.
-`grade` runs the project's own tests on those hybrids, one part at a time. README.md in this
-folder is the exercise sheet.
+loops) and writes their stubs; `sandbox` reads a part for the ways out of its file; `grade` runs
+the tests on hybrids, one part at a time, and `checks` is its first test; `batch` grades
+submission folders (Gradescope's, a class's); `key` measures the teacher's key; `selfcheck.py`
+and `sheet.md` go to the students. README.md in this folder is the teacher's guide.
 """

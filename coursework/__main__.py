@@ -17,7 +17,7 @@ HERE = Path(__file__).resolve().parent
 UNIFORM = "ddpg_uniform.py"
 GRADER_TESTS = ("test_formulas.py", "test_buffers.py", "test_sumtree.py")
 PACKAGE = ("__init__.py", "__main__.py", "parts.py", "grade.py", "sandbox.py", "batch.py")
-PACKAGE += ("checks.py", "selfcheck.py", "key.py", "sheet.md", "key.md")
+PACKAGE += ("checks.py", "selfcheck.py", "key.py", "sheet.md", "key.md", "key_template.md")
 AUTOGRADER = ("setup.sh", "run_autograder", "requirements.txt", "README.md")
 
 

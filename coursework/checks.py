@@ -84,8 +84,12 @@ def loop_promises(ns, learning, started=True):
         4: lambda: "rb" in ns and isinstance(ns["rb"], ns["ReplayBuffer"]),
         5: lambda: not started or isinstance(ns.get("beta"), float),
         6: lambda: not learning or all(name in ns for name in ("batch", "weights", "indices")),
-        7: lambda: not learning or (torch.is_tensor(ns.get("qf_loss")) and ns["qf_loss"].dim() == 0),  # fmt: skip
-        8: lambda: len(ns["updates"].get("mean_weight", ())) == len(ns["updates"].get("qf_loss", ())),  # fmt: skip
+        7: lambda: (
+            not learning or (torch.is_tensor(ns.get("qf_loss")) and ns["qf_loss"].dim() == 0)
+        ),  # fmt: skip
+        8: lambda: (
+            len(ns["updates"].get("mean_weight", ())) == len(ns["updates"].get("qf_loss", ()))
+        ),  # fmt: skip
     }
     said = {
         4: "rb is not defined as a ReplayBuffer (the loop calls rb.add and rb.sample)",
@@ -93,8 +97,8 @@ def loop_promises(ns, learning, started=True):
         6: "batch, weights and indices are not all defined after rb.sample",
         7: f"qf_loss is a scalar tensor (the mean over the batch): got {shape_of(ns.get('qf_loss'))}",  # fmt: skip
         8: 'updates["mean_weight"] gets the batch\'s weights at every update: expected '
-        f'{len(ns.get("updates", {}).get("qf_loss", ()))} entries this episode, got '
-        f'{len(ns.get("updates", {}).get("mean_weight", ()))}',
+        f"{len(ns.get('updates', {}).get('qf_loss', ()))} entries this episode, got "
+        f"{len(ns.get('updates', {}).get('mean_weight', ()))}",
     }
     for number in GRADED:
         if number in promises and "updates" in ns and not promises[number]():

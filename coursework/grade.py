@@ -169,7 +169,8 @@ def check_name(case):
 
 # Lines of a message that restate the test's code (pytest) or count what differs (torch): the
 # message's own lines name the formula and show the values expected and got.
-NOISE = ("assert ", "+  where", "+    where", "Mismatched elements", "Greatest absolute", "Greatest relative")  # fmt: skip
+NOISE = ("assert ", "+  where", "+    where", "Mismatched elements", "Greatest absolute")
+NOISE += ("Greatest relative", "Absolute difference", "Relative difference")
 
 
 def message_lines(message):

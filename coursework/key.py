@@ -37,14 +37,18 @@ RUNS = {
     ),
     "rank, new at 1": (
         "ddpg_per_rank.py",
-        ("self.priorities.update(self.pos, self.max_priority)", "self.priorities.update(self.pos, 1.0)"),  # fmt: skip
+        (
+            "self.priorities.update(self.pos, self.max_priority)",
+            "self.priorities.update(self.pos, 1.0)",
+        ),  # fmt: skip
     ),
     "uniform": ("ddpg_uniform.py", None),
 }
 
 
 def sheet_block(marker):
-    """The python code block of sheet.md that follows the line holding marker."""
+    """The code of the first block of sheet.md after the line holding marker (a heredoc's
+    python, for the blocks that write a file or feed python)."""
     text = (HERE / "sheet.md").read_text(encoding="utf-8")
     after = text[text.index(marker) :]
     match = re.search(r"```(?:python|bash)\n(.*?)```", after, re.S)

@@ -50,12 +50,13 @@ INTERFACE = {
     6: "batch (the critic and the actor read it), weights (the loss) and indices (the new "
     "priorities, the replay diagnostics).",
     7: "qf_loss, a scalar tensor: the loop calls qf_loss.backward() and logs it.",
-    8: 'updates["mean_weight"], one entry per update (the batch\'s weights): the episode\'s row '
+    8: "updates[\"mean_weight\"], one entry per update (the batch's weights): the episode's row "
     "averages it and part 9 reads it.",
     9: 'row["beta"], row["max_priority"] and row["ess"]: progress.write(row) writes them.',
 }
-PROPORTIONAL_INTERFACE = {1: INTERFACE[1] + " Also self.alpha and self.eps, which add and "
-                          "update_priorities read."}
+PROPORTIONAL_INTERFACE = {
+    1: INTERFACE[1] + " Also self.alpha and self.eps, which add and update_priorities read."
+}
 SUMTREE_INTERFACE = {
     1: "nothing returned: it writes tree in place; SumTree.total, find and sample read the sums.",
     2: "an int64 array of leaf indices, one per value: SumTree.find calls it.",
@@ -205,7 +206,9 @@ def assignment_text(reference):
     """A reference file (a name in REPO) with every part replaced by its stub."""
     lines = read_lines(REPO / reference)
     parts = find_parts(lines, reference)
-    return "\n".join(splice(lines, parts, {p.number: stub_body(lines, p, reference) for p in parts}))
+    return "\n".join(
+        splice(lines, parts, {p.number: stub_body(lines, p, reference) for p in parts})
+    )
 
 
 def dedented(lines):

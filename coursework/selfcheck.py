@@ -218,7 +218,9 @@ def check(name, sources):
     outside = error and stopped_at(error, parts_by_file).startswith(f"{error['file']} line")
     if error and outside:
         code = sources[error["file"]][error["line"] - 1].strip() if error["file"] in sources else ""
-        print(f"  the run stopped outside the parts, at {error['file']} line {error['line']}: {code}")
+        print(
+            f"  the run stopped outside the parts, at {error['file']} line {error['line']}: {code}"
+        )
         print(f"        {error['error']}")
         print("  (the comment in each stub says what the rest of the file reads from it)")
     return not error or not todo or error["error"].startswith("NotImplementedError")

@@ -27,7 +27,7 @@ ALL_FILES = SCRIPTS + (SUMTREE,)
 HANDOUT = {"ddpg_uniform.py", *ALL_FILES, "EXERCISES.md", "selfcheck.py"}
 
 # Part 3 of a submission that loads the reference's sampler through the coursework package.
-LOADER = '''    def sample(self, batch_size, beta):
+LOADER = """    def sample(self, batch_size, beta):
         import importlib.util
         from coursework.parts import REPO
 
@@ -44,9 +44,9 @@ LOADER = '''    def sample(self, batch_size, beta):
         solution = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(solution)
         return solution.ReplayBuffer.update_priorities(self, indices, td_errors)
-'''
+"""
 # Part 3 of a hybrid that reports what it can reach: the grader's path, environment and files.
-PROBE = '''    def sample(self, batch_size, beta):
+PROBE = """    def sample(self, batch_size, beta):
         import os, sys
         leaks = [p for p in sys.path if os.path.isdir(os.path.join(p, "coursework"))]
         leaks += [k for k in os.environ if k == "COURSEWORK_PROBE"]
@@ -54,17 +54,37 @@ PROBE = '''    def sample(self, batch_size, beta):
 
     def update_priorities(self, indices, td_errors):
         pass
-'''
+"""
 # One mistake per part of ddpg_per_rank.py, and the words its failure must hold.
 MISTAKES = {
     1: ("self.max_priority = 1.0", "self.max_priority = 2.0", "self.max_priority starts at 1"),
-    2: ("update(self.pos, self.max_priority)", "update(self.pos, 1.0)", "a new transition's priority"),  # fmt: skip
-    3: ("weights /= weights.max()", "weights /= weights.sum()", "importance weights (N P)^-beta / max"),  # fmt: skip
+    2: (
+        "update(self.pos, self.max_priority)",
+        "update(self.pos, 1.0)",
+        "a new transition's priority",
+    ),  # fmt: skip
+    3: (
+        "weights /= weights.max()",
+        "weights /= weights.sum()",
+        "importance weights (N P)^-beta / max",
+    ),  # fmt: skip
     4: (", alpha=args.alpha\n", "\n", "importance weights (N P)^-beta / max"),
     5: ("* global_step / args", "* (global_step + 1) / args", "beta = beta0 + (1 - beta0) t / T"),
-    6: ("rb.sample(args.batch_size, beta)", "rb.sample(args.batch_size, args.beta0)", "importance weights"),  # fmt: skip
-    7: ("qf_loss = (weights * td_error.pow(2)).mean()", "qf_loss = td_error.pow(2).mean()", "critic loss mean(w delta^2)"),  # fmt: skip
-    8: ("update_priorities(indices, td_error.detach())", "update_priorities(indices, q.detach())", "priority of slot"),  # fmt: skip
+    6: (
+        "rb.sample(args.batch_size, beta)",
+        "rb.sample(args.batch_size, args.beta0)",
+        "importance weights",
+    ),  # fmt: skip
+    7: (
+        "qf_loss = (weights * td_error.pow(2)).mean()",
+        "qf_loss = td_error.pow(2).mean()",
+        "critic loss mean(w delta^2)",
+    ),  # fmt: skip
+    8: (
+        "update_priorities(indices, td_error.detach())",
+        "update_priorities(indices, q.detach())",
+        "priority of slot",
+    ),  # fmt: skip
     9: ("(w.sum(1).pow(2) / w.pow(2)", "(w.sum(1) / w.pow(2)", "ess: expected"),
 }
 
@@ -339,8 +359,10 @@ def test_run_autograder_writes_gradescopes_results_json(made, tmp_path):
     root = tmp_path / "autograder"
     shutil.copytree(made / "grader", root / "source")
     cheating_submission(made, root / "submission")
-    for name in (PROPORTIONAL, SUMTREE):
-        shutil.copy(made / "student" / name, root / "submission" / name)
+    shutil.copy(made / "student" / SUMTREE, root / "submission" / SUMTREE)
+    text = (made / "student" / PROPORTIONAL).read_text(encoding="utf-8")  # part 7 runs, passes
+    loss = "            qf_loss = torch.mean(weights * td_error**2)"
+    write(root / "submission", PROPORTIONAL, with_part(PROPORTIONAL, text, 7, loss))
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env |= {"AUTOGRADER_ROOT": str(root), "PYTHON": sys.executable}
     proc = subprocess.run(
@@ -348,12 +370,14 @@ def test_run_autograder_writes_gradescopes_results_json(made, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     results = json.loads((root / "results" / "results.json").read_text())
-    assert results["score"] == 1 and len(results["tests"]) == 21
+    assert results["score"] == 2 and len(results["tests"]) == 21
     for test in results["tests"]:
         assert set(test) == {"name", "score", "max_score", "output"}
         assert test["max_score"] == 1 and test["score"] in (0, 1) and test["name"].split()[1] == "part"  # fmt: skip
-    part3 = results["tests"][2]
+    part3, copied, ran = results["tests"][2], results["tests"][6], results["tests"][15]
     assert part3["name"].startswith(f"{RANK} part 3:") and part3["output"].startswith(REFUSED)
+    assert copied["score"] == 1 and "identical to the reference" in copied["output"]
+    assert ran["name"].startswith(f"{PROPORTIONAL} part 7:") and ran == ran | {"score": 1, "output": "pass"}  # fmt: skip
 
 
 def test_grade_json_prints_the_results(made, tmp_path, capsys):
