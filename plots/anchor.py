@@ -47,10 +47,10 @@ from estimators import (  # noqa: E402
 from run_folders import (  # noqa: E402
     EquivalenceError,
     RunError,
-    choose_group,
     find_run_dirs,
     identify,
     load_run,
+    pool_candidates,
     pool_runs,
     read_columns,
     read_equivalences,
@@ -134,11 +134,8 @@ def pool_including_running(folders, equivalences):
         else:
             identify(run, equivalences)
             candidates[run.env_id, run.script].append(run)
-    pools = defaultdict(dict)
-    for (env_id, script), runs in sorted(candidates.items()):
-        pools[env_id][script], group_refusals = choose_group(runs)
-        refused += group_refusals
-    return dict(pools), refused
+    pools, group_refusals = pool_candidates(candidates)
+    return pools, refused + group_refusals
 
 
 def returns_at(runs, step):

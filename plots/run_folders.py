@@ -397,7 +397,14 @@ def pool_runs(folders, equivalences=None):
         else:
             identify(run, equivalences)
             candidates[run.env_id, run.script].append(run)
-    pools = defaultdict(dict)
+    pools, group_refusals = pool_candidates(candidates)
+    return pools, refused + group_refusals
+
+
+def pool_candidates(candidates):
+    """Pool usable runs, {(env_id, script): [runs]}, each group by choose_group: returns
+    ({env_id: {script: [runs]}}, [(path, reason) for each run left out])."""
+    pools, refused = defaultdict(dict), []
     for (env_id, script), runs in sorted(candidates.items()):
         pools[env_id][script], group_refusals = choose_group(runs)
         refused += group_refusals
