@@ -48,8 +48,8 @@ FOLDERS = {str(parent) for f in FILES for parent in Path(f).parents if str(paren
 DOCUMENTS = sorted(f for f in FILES if f.endswith(".md") and not f.startswith(DATA))
 
 
-def prose_lines(text):
-    """(line number, line) outside fenced code blocks, with code spans blanked."""
+def outside_fences(text):
+    """(line number, line) of the lines outside fenced code blocks."""
     fence = None
     for number, line in enumerate(text.splitlines(), 1):
         match = FENCE.match(line)
@@ -60,6 +60,12 @@ def prose_lines(text):
             if match and match.group(1)[0] == fence[0] and len(match.group(1)) >= len(fence):
                 fence = None
             continue
+        yield number, line
+
+
+def prose_lines(text):
+    """(line number, line) outside fenced code blocks, with code spans blanked."""
+    for number, line in outside_fences(text):
         yield number, CODE_SPAN.sub(lambda m: " " * len(m.group(0)), line)
 
 
@@ -76,16 +82,7 @@ def slug(heading):
 def anchors(path):
     """Every heading id of a Markdown file, by GitHub's rule."""
     seen, ids = {}, set()
-    fence = None
-    for line in (REPO / path).read_text(encoding="utf-8").splitlines():
-        match = FENCE.match(line)
-        if fence is None and match:
-            fence = match.group(1)
-            continue
-        if fence is not None:
-            if match and match.group(1)[0] == fence[0] and len(match.group(1)) >= len(fence):
-                fence = None
-            continue
+    for _, line in outside_fences((REPO / path).read_text(encoding="utf-8")):
         heading = HEADING.match(line)
         if heading:
             base = slug(heading.group(2))
