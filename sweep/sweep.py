@@ -2,7 +2,7 @@
 
     python sweep/sweep.py --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
         -- --eval-every 5000                    # the flags after -- go to every script as they are
-    python sweep/sweep.py --preset quick                         # 10 runs, about 20 min, analysed
+    python sweep/sweep.py --preset quick                         # 20 runs, about 20 min, analysed
     python sweep/sweep.py --preset paper --workers 2 --commit    # the paper's grid: 105 runs
     python sweep/sweep.py --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
     python sweep/sweep.py --preset paper --submitit --partition cpu          # Slurm via submitit
@@ -115,9 +115,9 @@ PRESETS = {
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),
-    "quick": Preset("uniform against rank-based PER on InvertedDoublePendulum-v5, 5 seeds: "
-                    "about 20 minutes on 2 cores", "runs/quick", [
-        (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 6), 25_000,
+    "quick": Preset("uniform against rank-based PER on InvertedDoublePendulum-v5, 10 seeds of "
+                    "25,000 steps: 20 runs, about 20 minutes on 2 cores", "runs/quick", [
+        (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 11), 25_000,
          ["--eval-every", "1000"]),
     ], analyze=True),
     "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",

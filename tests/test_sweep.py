@@ -495,7 +495,7 @@ def test_flags_each_script_takes_pass(tmp_path):
 
 
 def test_presets():
-    sizes = {"paper": 105, "quick": 10, "field": 45, "no-l2": 15, "sensitivity": 165}
+    sizes = {"paper": 105, "quick": 20, "field": 45, "no-l2": 15, "sensitivity": 165}
     assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
     for name in sweep.PRESETS:
         runs = sweep.preset_runs(name)
