@@ -730,11 +730,21 @@ def settle(launch, commit):
     # Only finished runs get provenance, so that no analysis pools a run left in _running/.
     (folder / "config.json").write_text(json.dumps(config, indent=2))
     os.replace(launch.staging / LOG, folder / LOG)
-    final = out / folder.name
+    final = free_name(out, folder.name)
     folder.rename(final)
     launch.staging.rmdir()
     commit_error = commit_run(final) if commit else None
     return dataclasses.replace(result, log=final / LOG, folder=final, commit_error=commit_error)
+
+
+def free_name(out, name):
+    """out/name, or, if a run of the same name is there already (two runs of one script, env id
+    and seed started in the same second, with other flags), the first later second that is free."""
+    stem, unix_time = name.rsplit("__", 1)
+    while (out / name).exists():
+        unix_time = str(int(unix_time) + 1)
+        name = f"{stem}__{unix_time}"
+    return out / name
 
 
 def run_one(run, out, commit, allow_dirty=False):

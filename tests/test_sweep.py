@@ -721,3 +721,28 @@ def test_the_quick_preset_ends_with_its_analysis(monkeypatch, tmp_path, capsys):
     assert sweep.main(["--preset", "paper", "--out", str(tmp_path)]) == 0 and len(commands) == 1
     monkeypatch.setattr(sweep, "sweep", lambda runs, args: 1)  # a run failed: nothing to analyse
     assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 1 and len(commands) == 1
+
+
+def test_a_run_folder_name_taken_already_moves_to_the_next_second(sweeps, tmp_path):
+    """Two runs of one script, env id and seed with other flags, started in the same second,
+    name their folders alike: the second to finish moves to the next free second."""
+    (source,) = run_folders(sweeps["repo"] / "sweep" / "runs")
+    out = tmp_path / "out"
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, tuple(TINY))
+    staging = out / sweep.RUNNING / run.key
+    shutil.copytree(source, staging / source.name)
+    (staging / sweep.LOG).write_text("the log\n")
+    shutil.copytree(source, out / source.name)  # the other run, finished first
+    stem, unix_time = source.name.rsplit("__", 1)
+    (out / f"{stem}__{int(unix_time) + 1}").mkdir()  # and a run of the next second
+
+    class Exited:
+        def wait(self):
+            return 0
+
+    provenance = config(source)["provenance"]
+    launch = sweep.Launch(run, ["python"], staging, provenance, Exited(), sweep.lock_path(out, run))
+    result = sweep.finish(launch, commit=False)
+    assert result.error is None and result.folder == out / f"{stem}__{int(unix_time) + 2}"
+    assert sweep.finished(result.folder) and (result.folder / sweep.LOG).read_text() == "the log\n"
+    assert sweep.finished(out / source.name) and not staging.exists()
