@@ -202,15 +202,17 @@ def triple(values, digits):
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS):
-    """anchor.md: the per-task tables, then P(ours > Tianshou) averaged over the tasks."""
+def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"):
+    """anchor.md, to be written into the folder out: the per-task tables, then P(ours >
+    Tianshou) averaged over the tasks."""
+    readme = os.path.relpath(os.path.join(ANCHOR_DIR, "README.md"), os.path.abspath(out))
     lines = [
         "# Our DDPG against Tianshou's DDPG benchmark",
         "",
         f"Written by `{command}`. The anchor is Tianshou's DDPG on gym's v3 tasks, 10 seeds, "
         "a noise-free test of 10 episodes every 5,000 steps; its data, source, licence and "
         "how its setup differs from ours (hyperparameters, v3 against v5 tasks) are in "
-        "[plots/anchor/README.md](anchor/README.md). It is an outside check of scale, not a "
+        f"[plots/anchor/README.md]({readme}). It is an outside check of scale, not a "
         "like-for-like rerun.",
         "",
         f"Steps are environment steps; the anchor's `env_step` is shifted by its "
@@ -341,7 +343,7 @@ def main(argv=None):
     command = shlex.join(["python", "plots/anchor.py", *argv])
     table = os.path.join(args.out, "anchor.md")
     with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(markdown(pools, anchors, command, args.reps, args.seed) + "\n")
+        f.write(markdown(pools, anchors, command, args.reps, args.seed, out=args.out) + "\n")
     os.replace(table + ".part", table)
     print(f"wrote {table}")
     curves = os.path.join(args.out, "anchor.png")
