@@ -46,11 +46,6 @@ from estimators import (  # noqa: E402
 )
 from run_folders import (  # noqa: E402
     EquivalenceError,
-    RunError,
-    find_run_dirs,
-    identify,
-    load_run,
-    pool_candidates,
     pool_runs,
     read_columns,
     read_equivalences,
@@ -108,6 +103,15 @@ def load_anchor(anchor_env_id, path=None):
     return Anchor(anchor_env_id, steps, returns, [name[len("rew:") :] for name in seeds])
 
 
+def refusal_so_far(run):
+    """run_folders.refusal for a run judged as if it had been meant to stop where it is: every
+    check but completeness."""
+    steps = run.evals["global_step"]
+    reached = int(steps[-1]) if len(steps) else 0
+    as_finished = dataclasses.replace(run, config={**run.config, "total_timesteps": reached})
+    return refusal(as_finished) if reached else "eval.csv is empty"
+
+
 def pool_including_running(folders, equivalences):
     """pool_runs, except that a run short of its total_timesteps is used as far as it has got:
     every other check of run_folders.refusal still applies, and runs pool by the same rules
@@ -117,25 +121,7 @@ def pool_including_running(folders, equivalences):
     for folder in folders:
         for root, dirs, _ in os.walk(folder):
             roots += [os.path.join(root, name) for name in dirs if name == "_running"]
-    candidates, refused = defaultdict(list), []
-    for path in sorted(set(find_run_dirs(roots))):
-        try:
-            run = load_run(path)
-        except RunError as error:
-            refused.append((path, str(error)))
-            continue
-        steps = run.evals["global_step"]
-        reached = int(steps[-1]) if len(steps) else 0
-        # Judge the run as if it had been meant to stop where it is: only completeness is waived.
-        as_finished = dataclasses.replace(run, config={**run.config, "total_timesteps": reached})
-        reason = refusal(as_finished) if reached else "eval.csv is empty"
-        if reason:
-            refused.append((path, reason))
-        else:
-            identify(run, equivalences)
-            candidates[run.env_id, run.script].append(run)
-    pools, group_refusals = pool_candidates(candidates)
-    return pools, refused + group_refusals
+    return pool_runs(roots, equivalences, judge=refusal_so_far)
 
 
 def returns_at(runs, step):

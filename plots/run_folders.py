@@ -377,9 +377,9 @@ def choose_group(runs):
     return sorted(pooled, key=lambda r: r.seed), refused
 
 
-def pool_runs(folders, equivalences=None):
+def pool_runs(folders, equivalences=None, judge=refusal):
     """Load and pool every run below `folders`, with `equivalences` (read_equivalences; None:
-    no versions are equivalent).
+    no versions are equivalent); `judge(run)` says why a run may not be used, or None.
 
     Returns ({env_id: {script: [runs]}}, [(path, reason) for each refused run]).
     """
@@ -391,7 +391,7 @@ def pool_runs(folders, equivalences=None):
         except RunError as error:
             refused.append((path, str(error)))
             continue
-        reason = refusal(run)
+        reason = judge(run)
         if reason:
             refused.append((path, reason))
         else:

@@ -206,10 +206,10 @@ def parse_seeds(tokens):
     return seeds
 
 
-def flag_values(args):
-    """{config key: value as text} of script flags: --eval-every 100 or --eval-every=100 gives
-    {"eval_every": "100"}, a bare --save-model "true", --no-save-model {"save_model": "false"}."""
-    values, i = {}, 0
+def flag_tokens(args):
+    """(name, value) of each flag: --eval-every 100 and --eval-every=100 give ("eval-every",
+    "100"), a bare --save-model or --no-save-model a value of None."""
+    flags, i = [], 0
     while i < len(args):
         if not args[i].startswith("--"):
             raise ValueError(f"expected a flag, got {args[i]!r}")
@@ -218,12 +218,19 @@ def flag_values(args):
             name, value = name.split("=", 1)
         elif i + 1 < len(args) and not args[i + 1].startswith("--"):
             value, i = args[i + 1], i + 1
-        elif name.startswith("no-"):
-            name, value = name[3:], "false"
-        else:
-            value = "true"
-        values[name.replace("-", "_")] = value
+        flags.append((name, value))
         i += 1
+    return flags
+
+
+def flag_values(args):
+    """{config key: value as text} of script flags: --eval-every 100 or --eval-every=100 gives
+    {"eval_every": "100"}, a bare --save-model "true", --no-save-model {"save_model": "false"}."""
+    values = {}
+    for name, value in flag_tokens(args):
+        if value is None and name.startswith("no-"):
+            name, value = name[3:], "false"
+        values[name.replace("-", "_")] = "true" if value is None else value
     return values
 
 
@@ -338,14 +345,7 @@ def script_fields(script):
 def flag_error(tokens, fields):
     """Why the script would refuse these flags (a name it lacks, abbreviated or misspelt; a
     value of the wrong type; a switch given a value), or None."""
-    i = 0
-    while i < len(tokens):
-        name, value = tokens[i][2:], None
-        if "=" in name:
-            name, value = name.split("=", 1)
-        elif i + 1 < len(tokens) and not tokens[i + 1].startswith("--"):
-            value, i = tokens[i + 1], i + 1
-        i += 1
+    for name, value in flag_tokens(tokens):
         key = name.replace("-", "_")
         if fields.get(key.removeprefix("no_")) == "bool" and value is None:
             continue  # --save-model, --no-save-model
