@@ -14,7 +14,9 @@ the largest priority seen so far, so each is replayed soon. The ranks are exact 
 
 Choices shared by the three scripts (the README explains each one):
 - Networks, learning rates, L2, gamma, tau, batch 32 and buffer 1e4 follow the paper (Sec. 3.1).
-  The paper mentions batch normalisation; like the authors' code we use none.
+  The paper mentions batch normalisation; like the authors' code we use none. Other codebases'
+  networks are flags: TD3's and Tianshou's are --hidden-1 256 --hidden-2 256
+  --critic-action-layer 1 with torch's default init (--output-init 0.0625 for 256 units).
 - Critic L2: the authors' code adds 0.01 * sum(theta^2) to the critic's loss. We get the same
   gradient from Adam's weight_decay = 2 * 0.01 (Adam's decay is added to the gradient).
 - The authors' code uses one learning rate of 1e-4 and clips gradient norms at 5; we follow the
@@ -74,6 +76,10 @@ class Args:
     actor_lr: float = arg(1e-4, "Adam learning rate of the actor")
     critic_lr: float = arg(1e-3, "Adam learning rate of the critic")
     critic_l2: float = arg(0.01, "L2 penalty: critic_l2 * sum of squared critic parameters")
+    hidden_1: int = arg(400, "units of the first hidden layer, in the actor and the critic")
+    hidden_2: int = arg(300, "units of the second hidden layer, in the actor and the critic")
+    critic_action_layer: int = arg(2, "the critic layer the action enters: 2 (paper), 1 (TD3)")
+    output_init: float = arg(3e-3, "the output layers start U(-b, b); torch's b: 1/sqrt(fan_in)")
     ou_theta: float = arg(0.15, "mean reversion of the OU noise; 1: independent Gaussian noise")
     ou_sigma: float = arg(0.2, "scale of the Ornstein-Uhlenbeck noise (half action ranges)")
     eval_every: int = arg(10_000, "environment steps between evaluations")
@@ -124,6 +130,9 @@ def parse_args(argv=None) -> Args:
         (0 < args.tau <= 1, "--tau must lie in (0, 1]"),
         (args.actor_lr > 0 and args.critic_lr > 0, "learning rates must be > 0"),
         (args.critic_l2 >= 0, "--critic-l2 must be >= 0"),
+        (args.hidden_1 >= 1 and args.hidden_2 >= 1, "--hidden-1 and --hidden-2 must be >= 1"),
+        (args.critic_action_layer in (1, 2), "--critic-action-layer must be 1 or 2"),
+        (args.output_init > 0, "--output-init must be > 0"),
         (0 < args.ou_theta <= 1 and args.ou_sigma >= 0, "--ou-theta in (0, 1], --ou-sigma >= 0"),
         (args.eval_every >= 1 and args.eval_episodes >= 1, "evaluation settings must be >= 1"),
         (args.threads >= 1, "--threads must be >= 1"),
@@ -203,16 +212,16 @@ def init_hidden_(layer):
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_low, action_high):
+    def __init__(self, obs_dim, action_low, action_high, hidden=(400, 300), output_init=3e-3):
         super().__init__()
         action_low = torch.as_tensor(action_low, dtype=torch.float32)
         action_high = torch.as_tensor(action_high, dtype=torch.float32)
-        self.fc1 = nn.Linear(obs_dim, 400)
-        self.fc2 = nn.Linear(400, 300)
-        self.fc_mu = nn.Linear(300, action_low.numel())
+        self.fc1 = nn.Linear(obs_dim, hidden[0])
+        self.fc2 = nn.Linear(hidden[0], hidden[1])
+        self.fc_mu = nn.Linear(hidden[1], action_low.numel())
         init_hidden_(self.fc1)
         init_hidden_(self.fc2)
-        init_uniform_(self.fc_mu, 3e-3)  # small, so the first actions sit near the middle
+        init_uniform_(self.fc_mu, output_init)  # small, so the first actions sit near the middle
         # tanh gives [-1, 1]; scale and shift it onto any Box, asymmetric bounds included.
         self.register_buffer("action_scale", (action_high - action_low) / 2)
         self.register_buffer("action_bias", (action_high + action_low) / 2)
@@ -224,18 +233,26 @@ class Actor(nn.Module):
 
 
 class QNetwork(nn.Module):
-    def __init__(self, obs_dim, action_dim):
+    def __init__(self, obs_dim, action_dim, hidden=(400, 300), action_layer=2, output_init=3e-3):
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim, 400)
-        self.fc2 = nn.Linear(400 + action_dim, 300)  # the action enters at the second layer
-        self.fc_q = nn.Linear(300, 1)
+        # The action enters at the second layer (Lillicrap et al.), or beside the observation
+        # at the first (action_layer 1: TD3, Tianshou).
+        self.action_layer = action_layer
+        action_in = [action_dim if action_layer == layer else 0 for layer in (1, 2)]
+        self.fc1 = nn.Linear(obs_dim + action_in[0], hidden[0])
+        self.fc2 = nn.Linear(hidden[0] + action_in[1], hidden[1])
+        self.fc_q = nn.Linear(hidden[1], 1)
         init_hidden_(self.fc1)
         init_hidden_(self.fc2)
-        init_uniform_(self.fc_q, 3e-3)
+        init_uniform_(self.fc_q, output_init)
 
     def forward(self, obs, action):
+        if self.action_layer == 1:
+            obs = torch.cat([obs, action], dim=1)
         x = F.relu(self.fc1(obs))
-        x = F.relu(self.fc2(torch.cat([x, action], dim=1)))
+        if self.action_layer == 2:
+            x = torch.cat([x, action], dim=1)
+        x = F.relu(self.fc2(x))
         return self.fc_q(x).squeeze(1)
 
 
@@ -381,8 +398,9 @@ if __name__ == "__main__":
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     action_low, action_high = env.action_space.low, env.action_space.high
 
-    actor = Actor(obs_dim, action_low, action_high).to(device)
-    qf = QNetwork(obs_dim, action_dim).to(device)
+    hidden, output_init = (args.hidden_1, args.hidden_2), args.output_init
+    actor = Actor(obs_dim, action_low, action_high, hidden, output_init).to(device)
+    qf = QNetwork(obs_dim, action_dim, hidden, args.critic_action_layer, output_init).to(device)
     actor_target, qf_target = copy.deepcopy(actor), copy.deepcopy(qf)
     actor_params = list(actor.parameters())
     online_params = actor_params + list(qf.parameters())

@@ -32,7 +32,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # These are the same text in all three scripts (tests/test_diff.py holds them to it).
-from ddpg_uniform import Actor, bad_input, make_env  # noqa: E402
+from ddpg_uniform import Actor, Args, bad_input, make_env  # noqa: E402
 
 
 def load_actor_state(run_dir):
@@ -72,11 +72,15 @@ def probe(run_dir, episodes, tol):
         with open(os.path.join(run_dir, "config.json")) as f:
             config = json.load(f)
         env_id, seed = config["env_id"], int(config["seed"])
+        # runs from before the network flags existed have the defaults' networks
+        hidden = tuple(int(config.get(key, getattr(Args, key))) for key in ("hidden_1", "hidden_2"))
     except (OSError, ValueError, KeyError, TypeError) as error:
-        bad_input(f"{run_dir}: cannot read env_id and seed from config.json ({error})")
+        bad_input(f"{run_dir}: cannot read env_id, seed and the layer sizes from config.json ({error})")
     state = load_actor_state(run_dir)  # before the environment: MuJoCo may print warnings
     env = make_env(env_id, seed + 1)
-    actor = Actor(env.observation_space.shape[0], env.action_space.low, env.action_space.high)
+    actor = Actor(
+        env.observation_space.shape[0], env.action_space.low, env.action_space.high, hidden
+    )
     try:
         actor.load_state_dict(state)
     except RuntimeError:

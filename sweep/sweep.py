@@ -92,6 +92,25 @@ FIELD = [
     "--learning-starts",
     "25000",
 ]
+
+
+def with_flags(base, changes):
+    """base's flags (name, value pairs) with the values of changes, and changes' other flags after."""
+    pairs = dict(zip(base[::2], base[1::2]))
+    return [token for item in {**pairs, **dict(zip(changes[::2], changes[1::2]))}.items()
+            for token in item]  # fmt: skip
+
+
+# What makes the field runs differ from Tianshou's DDPG, one change at a time from the field
+# settings: Tianshou's networks whole, each of their three differences from ours, and no random
+# warm-up (the policy's own noisy actions before the first update, as in the paper's runs).
+CAUSES = [
+    ["--hidden-1", "256", "--hidden-2", "256", "--critic-action-layer", "1", "--output-init", "0.0625"],
+    ["--hidden-1", "256", "--hidden-2", "256"],
+    ["--critic-action-layer", "1"],
+    ["--output-init", "0.0577"],  # torch's default init of the 300-unit output layers: 1/sqrt(300)
+    ["--random-steps", "0"],
+]  # fmt: skip
 # The settings the sensitivity study varies, one at a time, from the paper's defaults.
 SENSITIVITY = [
     ["--buffer-size", "100000"],
@@ -123,6 +142,12 @@ PRESETS = {
     "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",
                     "sweep/field", [
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
+    ]),
+    "cause": Preset("the field settings with one change each towards Tianshou's DDPG, on "
+                    "Walker2d-v5 and Hopper-v5, 100,000 steps: 30 runs", "sweep/cause", [
+        (["ddpg_uniform"], LOCOMOTION[1::-1], [seed], 100_000,
+         with_flags(FIELD, change) + ["--eval-every", "5000"])
+        for seed in range(1, 4) for change in CAUSES  # seed 1 of every change first
     ]),
     "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
                     "sweep/no_l2", [

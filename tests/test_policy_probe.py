@@ -19,19 +19,24 @@ import tiny_env  # noqa: E402  (registers TinyChain-v0 and TinyChainSkewed-v0)
 from ddpg_uniform import Actor, evaluate, make_env  # noqa: E402
 
 
-def save_run(folder, env_id, seed, biases=None):
+def save_run(folder, env_id, seed, biases=None, hidden=None):
     """A run folder with config.json and a model.pt whose actor outputs tanh(biases) when given
-    biases (its last layer's weights zeroed), or a freshly initialised actor otherwise."""
+    biases (its last layer's weights zeroed), or a freshly initialised actor otherwise; with
+    hidden, the actor has those layer sizes and config.json records them."""
     folder.mkdir(parents=True, exist_ok=True)
     env = make_env(env_id, seed)
     torch.manual_seed(seed)
-    actor = Actor(env.observation_space.shape[0], env.action_space.low, env.action_space.high)
+    space = env.action_space
+    actor = Actor(env.observation_space.shape[0], space.low, space.high, hidden or (400, 300))
     env.close()
     if biases is not None:
         with torch.no_grad():
             actor.fc_mu.weight.zero_()
             actor.fc_mu.bias.copy_(torch.tensor(biases, dtype=torch.float32))
-    (folder / "config.json").write_text(json.dumps({"env_id": env_id, "seed": seed}))
+    config = {"env_id": env_id, "seed": seed}  # a config.json from before the network flags
+    if hidden:
+        config.update(hidden_1=hidden[0], hidden_2=hidden[1])
+    (folder / "config.json").write_text(json.dumps(config))
     torch.save({"actor": actor.state_dict(), "qf": {}}, folder / "model.pt")
     return actor
 
@@ -50,6 +55,12 @@ def test_saturation_share_and_mean_abs_action(tmp_path):
     )
     at_three_percent = policy_probe.probe(str(tmp_path), 1, 0.03)
     assert at_three_percent["share of actions within 0.03 of a bound"] == pytest.approx(4 / 6)
+
+
+def test_an_actor_of_other_layer_sizes_loads_by_its_config(tmp_path):
+    save_run(tmp_path, "HalfCheetah-v5", 3, CHEETAH_BIASES, hidden=(32, 24))
+    result = policy_probe.probe(str(tmp_path), 1, 0.01)
+    assert result["share of actions within 0.01 of a bound"] == pytest.approx(3 / 6)
 
 
 def test_reward_parts_are_halfcheetahs_and_sum_to_the_return(tmp_path):
@@ -116,7 +127,7 @@ def bad_runs(tmp_path_factory):
     [
         ("no folder", ["{tmp}/absent"], "no such folder"),
         ("no model", ["{tmp}/nomodel"], "cannot load the actor from model.pt"),
-        ("no config", ["{tmp}/noconfig"], "cannot read env_id and seed from config.json"),
+        ("no config", ["{tmp}/noconfig"], "cannot read env_id, seed and the layer sizes from config.json"),
         ("not a model", ["{tmp}/garbage"], "cannot load the actor from model.pt"),
         ("other task", ["{tmp}/other"], "does not fit Hopper-v5's spaces"),
         ("episodes", ["{tmp}/ok", "--episodes", "0"], "--episodes 0"),

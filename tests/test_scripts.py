@@ -6,6 +6,7 @@
 * end-to-end runs on Pendulum-v1 and InvertedPendulum-v5 (subprocesses, cwd = a tmp dir)
 * same seed twice gives the same episodic returns
 * truncation vs termination in the stored transitions (in-process, TinyChain-v0)
+* the networks: their layers, where the critic takes the action, their initialisation
 
 Every program run is made once by a module-scoped fixture and checked by several tests.
 The end-to-end runs are real subprocesses (two at a time); the quick-exit runs (--help,
@@ -53,6 +54,10 @@ COMMON_DEFAULTS = {
     "actor_lr": 1e-4,
     "critic_lr": 1e-3,
     "random_steps": 0,  # the paper's runs: the policy acts from the first step
+    "hidden_1": 400,  # the paper's networks (Lillicrap et al.'s)
+    "hidden_2": 300,
+    "critic_action_layer": 2,
+    "output_init": 3e-3,
 }
 PER_DEFAULTS = {
     RANK: {"alpha": 0.7, "beta0": 0.5},
@@ -64,6 +69,7 @@ COMMON_FLAGS = [
     "--batch-size", "--gamma", "--tau", "--actor-lr", "--critic-lr", "--eval-every",
     "--eval-episodes", "--capture-video", "--no-capture-video", "--save-model",
     "--no-save-model", "--cuda", "--no-cuda", "--torch-deterministic", "--runs-dir", "--threads",
+    "--hidden-1", "--hidden-2", "--critic-action-layer", "--output-init",
 ]  # fmt: skip
 EXTRA_FLAGS = {
     UNIFORM: [],
@@ -476,6 +482,9 @@ COMMON_BAD = {
     "gamma-above-one": (["--gamma", "1.5"], ["gamma"]),
     "total-timesteps-zero": (["--total-timesteps", "0"], ["total-timesteps", "total_timesteps"]),
     "random-steps-negative": (["--random-steps", "-1"], ["random-steps"]),
+    "hidden-zero": (["--hidden-2", "0"], ["hidden-2"]),
+    "action-layer-three": (["--critic-action-layer", "3"], ["critic-action-layer"]),
+    "output-init-zero": (["--output-init", "0"], ["output-init"]),
     "unparseable-batch-size": (["--batch-size", "abc"], ["batch-size", "batch_size"]),
 }
 PER_BAD = {
@@ -801,3 +810,84 @@ def test_tiny_run_terminations_only_at_real_terminations(tiny_run):
     assert terminal.sum() >= 2 and truncated.sum() >= 2, "test design: too few episode ends"
     np.testing.assert_array_equal(terminations, terminal)
     assert not terminations[truncated].any()
+
+
+# --------------------------------------------------------------------------- the networks
+
+
+def assert_uniform_init(tensor, bound):
+    """Drawn from U(-bound, bound): inside it, and out towards both ends. The weights here hold at
+    least 48 numbers: all of them inside half the bound has probability 0.5^48."""
+    values = tensor.detach().reshape(-1)
+    assert values.abs().max() <= bound, (values.abs().max(), bound)
+    assert values.max() > 0.5 * bound and values.min() < -0.5 * bound, (values, bound)
+
+
+def assert_networks(actor, qf, obs_dim, action_dim, hidden, action_layer, output_init):
+    layers = [actor.fc1, actor.fc2, actor.fc_mu, qf.fc1, qf.fc2, qf.fc_q]
+    shapes = [(layer.in_features, layer.out_features) for layer in layers]
+    action_in = [action_dim if action_layer == layer else 0 for layer in (1, 2)]
+    assert shapes == [
+        (obs_dim, hidden[0]), (hidden[0], hidden[1]), (hidden[1], action_dim),
+        (obs_dim + action_in[0], hidden[0]), (hidden[0] + action_in[1], hidden[1]), (hidden[1], 1),
+    ]  # fmt: skip
+    for layer in layers:  # hidden layers: U(+-1/sqrt(fan_in)), as in Lillicrap et al.
+        bound = output_init if layer in (actor.fc_mu, qf.fc_q) else 1 / math.sqrt(layer.in_features)
+        assert_uniform_init(layer.weight, bound)
+        assert layer.bias.abs().max() <= bound  # the output biases are too few to test the spread
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_default_networks_are_the_papers(script):
+    torch.manual_seed(0)
+    module = load(script)
+    actor = module.Actor(11, -np.ones(3), np.ones(3))
+    qf = module.QNetwork(11, 3)
+    assert_networks(actor, qf, 11, 3, (400, 300), 2, 3e-3)
+
+
+def critic_by_hand(qf, obs, action):
+    """Q(s, a) from the critic's weights, with the action where qf.action_layer says."""
+    relu = torch.relu
+    if qf.action_layer == 1:
+        h1 = relu(torch.cat([obs, action], 1) @ qf.fc1.weight.T + qf.fc1.bias)
+        h2 = relu(h1 @ qf.fc2.weight.T + qf.fc2.bias)
+    else:
+        h1 = relu(obs @ qf.fc1.weight.T + qf.fc1.bias)
+        h2 = relu(torch.cat([h1, action], 1) @ qf.fc2.weight.T + qf.fc2.bias)
+    return (h2 @ qf.fc_q.weight.T + qf.fc_q.bias).squeeze(1)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("action_layer", [1, 2])
+def test_critic_takes_the_action_at_its_layer(script, action_layer):
+    torch.manual_seed(1)
+    qf = load(script).QNetwork(5, 2, (48, 64), action_layer, 0.5)
+    obs, action = torch.randn(7, 5), torch.randn(7, 2)
+    with torch.no_grad():
+        q = qf(obs, action)
+        torch.testing.assert_close(q, critic_by_hand(qf, obs, action))
+        assert not torch.allclose(q, qf(obs, -action))  # the action counts
+
+
+ARCHITECTURE = "--hidden-1 48 --hidden-2 64 --critic-action-layer 1 --output-init 0.2".split()
+
+
+@pytest.fixture(scope="module", params=SCRIPTS)
+def untrained_run(request, tmp_path_factory):
+    """A run that ends before its first update, with the flags that shape the networks: its
+    networks are as main built them."""
+    cwd = tmp_path_factory.mktemp(f"untrained-{request.param}")
+    args = [*TINY_ARGS, "--total-timesteps", "10", *ARCHITECTURE]
+    return run_in_process(script_path(request.param), args, cwd)
+
+
+def test_flags_shape_the_networks(untrained_run):
+    obs_dim, action_dim = untrained_run["obs_dim"], untrained_run["action_dim"]
+    assert_networks(
+        untrained_run["actor"], untrained_run["qf"], obs_dim, action_dim, (48, 64), 1, 0.2
+    )
+    # the targets start as copies of the networks
+    for online, target in [("actor", "actor_target"), ("qf", "qf_target")]:
+        for a, b in zip(untrained_run[online].parameters(), untrained_run[target].parameters()):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)

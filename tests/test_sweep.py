@@ -495,7 +495,7 @@ def test_flags_each_script_takes_pass(tmp_path):
 
 
 def test_presets():
-    sizes = {"paper": 105, "quick": 20, "field": 45, "no-l2": 15, "sensitivity": 165}
+    sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 30, "no-l2": 15, "sensitivity": 165}
     assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
     for name in sweep.PRESETS:
         runs = sweep.preset_runs(name)
@@ -513,6 +513,29 @@ def test_presets():
     )
     assert settings[()] == 15  # Hopper's default point at 100,000 steps
     assert len(settings) == 6 and set(settings.values()) == {15, 30}
+    # the cause study: the field settings with one change each, seed 1 of every change first
+    cause = sweep.preset_runs("cause")
+    changes = [
+        {k: v for k, v in sweep.flag_values(list(run.extra)).items() if flags.get(k) != v}
+        for run in cause
+    ]
+    assert [run.seed for run in cause[:10]] == [1] * 10
+    assert changes[:10:2] == [
+        {"hidden_1": "256", "hidden_2": "256", "critic_action_layer": "1", "output_init": "0.0625"},
+        {"hidden_1": "256", "hidden_2": "256"},
+        {"critic_action_layer": "1"},
+        {"output_init": "0.0577"},
+        {"random_steps": "0"},
+    ]
+    assert all(len(run.extra) == len(set(run.extra[::2])) * 2 for run in cause)  # no flag twice
+
+
+def test_with_flags_replaces_values_and_appends_new_flags():
+    base = ["--tau", "0.005", "--batch-size", "256"]
+    assert sweep.with_flags(base, ["--tau", "0.01", "--hidden-1", "64"]) == [
+        "--tau", "0.01", "--batch-size", "256", "--hidden-1", "64",
+    ]  # fmt: skip
+    assert sweep.with_flags(base, []) == base
 
 
 def test_out_naming_a_file_is_bad_input(tmp_path, capsys):
