@@ -21,11 +21,21 @@ a step one side lacks is named as missing.
 Runs are found and pooled by run_folders.pool_runs, which uses finished runs only. With
 --include-running, runs that have not reached their total_timesteps yet (the sweep's `_running/`
 included) are used up to the step each has reached, and every number says how many runs it has.
+
+With --base FOLDER, every setting is its own pool (the runs of one script with the same flags),
+named by the flags where it differs from the runs below FOLDER, and anchor.md gains a table per
+task of each setting against that base: P(setting > base), and the largest mean critic loss of an
+episode so far (a critic that diverges shows there first). This is how the study of what
+separates the field runs from Tianshou's is read, one change at a time:
+
+    python plots/anchor.py sweep/field sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
+
 Bad input prints one line on stderr and exits with code 2.
 """
 
 import argparse
 import dataclasses
+import json
 import os
 import shlex
 import sys
@@ -46,10 +56,12 @@ from estimators import (  # noqa: E402
 )
 from run_folders import (  # noqa: E402
     EquivalenceError,
+    choose_group,
     pool_runs,
     read_columns,
     read_equivalences,
     refusal,
+    usable_runs,
 )
 
 ANCHOR_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "anchor")
@@ -112,16 +124,67 @@ def refusal_so_far(run):
     return refusal(as_finished) if reached else "eval.csv is empty"
 
 
-def pool_including_running(folders, equivalences):
-    """pool_runs, except that a run short of its total_timesteps is used as far as it has got:
-    every other check of run_folders.refusal still applies, and runs pool by the same rules
-    (their config.json, total_timesteps included, so a run in progress pools with the finished
-    runs of its sweep). The sweep's `_running/` folders are searched too."""
+def with_running(folders):
+    """The folders and the sweep's `_running/` folders below them."""
     roots = list(folders)
     for folder in folders:
         for root, dirs, _ in os.walk(folder):
             roots += [os.path.join(root, name) for name in dirs if name == "_running"]
-    return pool_runs(roots, equivalences, judge=refusal_so_far)
+    return roots
+
+
+def variant_pools(pools):
+    """{env_id: {variant name: runs}} from pool_runs' {env_id: {script: runs}}."""
+    return {
+        env_id: {VARIANTS.get(script, script): runs for script, runs in by_script.items()}
+        for env_id, by_script in pools.items()
+    }
+
+
+def setting_label(run, base):
+    """The run's variant and the flags where it differs from the base run, as options; the
+    length of its runs where that differs (runs are compared at equal steps)."""
+    variant = VARIANTS.get(run.script, run.script)
+    if base is None:
+        return f"{variant}: no base run"
+    keys = sorted(
+        key
+        for key in set(run.flags) | set(base.flags)
+        if key != "total_timesteps" and run.flags.get(key) != base.flags.get(key)
+    )
+    options = " ".join(f"--{key.replace('_', '-')} {run.flags.get(key)}" for key in keys)
+    label = f"{variant}: {options or 'base'}"
+    total = run.flags.get("total_timesteps")
+    if total != base.flags.get("total_timesteps"):
+        label += f" ({total:,}-step runs)"
+    return label
+
+
+def pool_by_setting(folders, base_folder, equivalences, judge=refusal):
+    """Every setting its own pool: ({env_id: {label: runs}}, refused). A setting is the runs of
+    one script with the same flags (each pooled by run_folders.choose_group, so their code must
+    agree too); its label says how it differs from the runs of its script below base_folder. The
+    base comes first, then the settings in the order their first runs started."""
+    runs, refused = usable_runs(folders, equivalences, judge)
+    inside = os.path.abspath(base_folder) + os.sep
+    base_runs, settings = defaultdict(list), defaultdict(list)
+    for run in runs:
+        if os.path.abspath(run.path).startswith(inside):
+            base_runs[run.env_id, run.script].append(run)
+        settings[run.env_id, run.script, json.dumps(run.flags, sort_keys=True)].append(run)
+    bases = {key: choose_group(group)[0][0] for key, group in base_runs.items()}
+    pools = defaultdict(dict)
+    for (env_id, script, _), group in sorted(
+        settings.items(), key=lambda item: min(run.unix_time for run in item[1])
+    ):
+        kept, group_refusals = choose_group(group)
+        refused += group_refusals
+        pools[env_id][setting_label(kept[0], bases.get((env_id, script)))] = kept
+    for env_id, by_label in pools.items():  # the base first
+        pools[env_id] = dict(
+            sorted(by_label.items(), key=lambda item: not item[0].endswith(": base"))
+        )
+    return dict(pools), refused
 
 
 def returns_at(runs, step):
@@ -171,15 +234,54 @@ def compare_task(anchor, runs, steps=CHECK_STEPS, reps=2000, seed=0):
 
 
 def anchored_pools(pools):
-    """Our tasks that have an anchor, in ANCHOR_TASKS' order, with their variants in VARIANTS'
-    order (others after)."""
-    ordered = {}
-    for env_id in ANCHOR_TASKS:
-        if env_id in pools:
-            by_script = pools[env_id]
-            names = [s for s in VARIANTS if s in by_script] + sorted(set(by_script) - set(VARIANTS))
-            ordered[env_id] = {script: by_script[script] for script in names}
-    return ordered
+    """Our tasks that have an anchor, in ANCHOR_TASKS' order."""
+    return {env_id: pools[env_id] for env_id in ANCHOR_TASKS if env_id in pools}
+
+
+def largest_critic_loss(runs, step):
+    """The median over runs of the largest mean critic loss of an episode that ended by `step`
+    (NaN for a run with no update by then)."""
+    largest = []
+    for run in runs:
+        losses = run.progress.get("qf_loss", np.array([]))[run.progress["global_step"] <= step]
+        largest.append(np.nanmax(losses) if np.isfinite(losses).any() else np.nan)
+    return float(np.median(largest))
+
+
+def base_tables(pools, steps, reps, seed):
+    """With a base: per task, each setting against the base at each step."""
+    lines = [
+        "",
+        "## Each setting against the base",
+        "",
+        "P(setting > base): the chance that a run of the setting scores higher than a run of the "
+        "base at that step, ties counting one half. Largest critic loss: the largest mean critic "
+        "loss of an episode that ended by that step, the median over the runs.",
+    ]
+    for env_id, by_label in pools.items():
+        base = next((runs for label, runs in by_label.items() if label.endswith(": base")), None)
+        lines += ["", f"### {env_id}", ""]
+        lines += [
+            "| steps | setting | runs | IQM [95% CI] | P(setting > base) [95% CI] "
+            "| largest critic loss |",
+            "|---|---|---|---|---|---|",
+        ]
+        for step in steps:
+            base_scores = returns_at(base, step) if base else np.array([])
+            for label, runs in by_label.items():
+                scores = returns_at(runs, step)
+                if len(scores) == 0:
+                    continue
+                p = "n/a"
+                if len(base_scores) and runs is not base:
+                    p = triple(interval([[scores], [base_scores]], reps, seed,
+                                        average_probability_of_improvement), 2)  # fmt: skip
+                lines.append(
+                    f"| {step:,} | {label} | {len(scores)} | "
+                    f"{triple(interval([[scores]], reps, seed), 1)} | {p} "
+                    f"| {largest_critic_loss(runs, step):,.1f} |"
+                )
+    return lines
 
 
 def triple(values, digits):
@@ -188,9 +290,10 @@ def triple(values, digits):
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
-def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"):
+def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots", base=None):
     """anchor.md, to be written into the folder out: the per-task tables, then P(ours >
-    Tianshou) averaged over the tasks."""
+    Tianshou) averaged over the tasks; with base (the folder of the base runs), each setting
+    against the base. `pools`: {env_id: {variant or setting: runs}}."""
     readme = os.path.relpath(os.path.join(ANCHOR_DIR, "README.md"), os.path.abspath(out))
     lines = [
         "# Our DDPG against Tianshou's DDPG benchmark",
@@ -208,7 +311,15 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
         "higher than one of Tianshou's, ties counting one half. Brackets: 95% stratified "
         f"bootstrap confidence intervals ({reps} resamples, seed {seed}).",
     ]
-    by_script_step = defaultdict(dict)  # (script, step) -> {env_id: (ours, theirs)}
+    if base:
+        lines += [
+            "",
+            f"Each setting is pooled on its own and named by the flags where it differs from the "
+            f"runs below `{base}` (the base). Runs of different lengths are compared at equal "
+            "steps: the uniform script has no schedule tied to a run's length, the PER scripts "
+            "anneal β over it.",
+        ]
+    by_script_step = defaultdict(dict)  # (variant, step) -> {env_id: (ours, theirs)}
     for env_id, runs_by_script in pools.items():
         anchor = anchors[env_id]
         lines += ["", f"## {env_id} (anchor: {anchor.env_id})", ""]
@@ -218,13 +329,12 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
             "|---|---|---|---|---|---|",
         ]
         missing = []
-        for script, runs in runs_by_script.items():
-            label = VARIANTS.get(script, script)
+        for label, runs in runs_by_script.items():
             for row in compare_task(anchor, runs, steps, reps, seed):
                 if "missing" in row:
                     missing.append(f"- {row['step']:,} steps, {label}: {row['missing']}.")
                     continue
-                by_script_step[script, row["step"]][env_id] = row["scores"]
+                by_script_step[label, row["step"]][env_id] = row["scores"]
                 lines.append(
                     f"| {row['step']:,} | {label} | {row['n_ours']} | {triple(row['ours'], 1)} "
                     f"| {triple(row['theirs'], 1)} ({row['n_theirs']} seeds) "
@@ -242,12 +352,14 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
         "| steps | variant | P(ours > Tianshou) [95% CI] |",
         "|---|---|---|",
     ]
-    for (script, step), tasks in sorted(by_script_step.items(), key=lambda item: item[0][1]):
+    for (label, step), tasks in sorted(by_script_step.items(), key=lambda item: item[0][1]):
         if len(tasks) == len(pools):
             ours = [scores[0] for scores in tasks.values()]
             theirs = [scores[1] for scores in tasks.values()]
             p = interval([ours, theirs], reps, seed, average_probability_of_improvement)
-            lines.append(f"| {step:,} | {VARIANTS.get(script, script)} | {triple(p, 2)} |")
+            lines.append(f"| {step:,} | {label} | {triple(p, 2)} |")
+    if base:
+        lines += base_tables(pools, steps, reps, seed)
     return "\n".join(lines)
 
 
@@ -256,10 +368,10 @@ def figure(pools, anchors, path, reps, seed):
     fig, axes = plt.subplots(1, len(pools), figsize=(5 * len(pools), 4), squeeze=False)
     for ax, (env_id, runs_by_script) in zip(axes[0], pools.items()):
         last = 0
-        for script, runs in runs_by_script.items():
+        for i, (label, runs) in enumerate(runs_by_script.items()):
             steps, returns = figures.step_curves(runs)
-            label = VARIANTS.get(script, script)
-            figures.draw(ax, steps, returns, label, figures.color(script, VARIANTS), reps, seed)
+            line_color = figures.color(label, VARIANTS.values()) or f"C{i}"
+            figures.draw(ax, steps, returns, label, line_color, reps, seed)
             last = max(last, steps[-1])
         anchor = anchors[env_id]
         shown = anchor.steps <= last
@@ -291,6 +403,18 @@ def parse_args(argv):
         action="store_true",
         help="also use runs short of their total_timesteps, up to the step each has reached",
     )
+    parser.add_argument(
+        "--steps",
+        type=int,
+        nargs="+",
+        default=list(CHECK_STEPS),
+        help="the environment steps compared (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--base",
+        metavar="FOLDER",
+        help="pool every setting on its own and compare each with the runs below FOLDER",
+    )
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
     return parser.parse_args(argv)
@@ -305,14 +429,23 @@ def main(argv=None):
         fail(f"no such folder: {missing[0]}")
     if args.reps < 1:
         fail(f"--reps must be at least 1, got {args.reps}")
+    if any(step < 1 for step in args.steps):
+        fail(f"--steps must be positive, got {' '.join(map(str, args.steps))}")
+    if args.base and not any(
+        os.path.abspath(args.base) == os.path.abspath(f) for f in args.folders
+    ):
+        fail(f"--base {args.base}: not one of the folders given")
     try:
         equivalences = read_equivalences()
     except EquivalenceError as error:
         fail(str(error))
-    if args.include_running:
-        pools, refused = pool_including_running(args.folders, equivalences)
+    folders = with_running(args.folders) if args.include_running else args.folders
+    judge = refusal_so_far if args.include_running else refusal
+    if args.base:
+        pools, refused = pool_by_setting(folders, args.base, equivalences, judge)
     else:
-        pools, refused = pool_runs(args.folders, equivalences)
+        pools, refused = pool_runs(folders, equivalences, judge)
+        pools = variant_pools(pools)
     for path, reason in refused:
         print(f"skip {path}: {reason}", file=sys.stderr)
     pools = anchored_pools(pools)
@@ -329,7 +462,10 @@ def main(argv=None):
     command = shlex.join(["python", "plots/anchor.py", *argv])
     table = os.path.join(args.out, "anchor.md")
     with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(markdown(pools, anchors, command, args.reps, args.seed, out=args.out) + "\n")
+        text = markdown(
+            pools, anchors, command, args.reps, args.seed, args.steps, args.out, args.base
+        )
+        f.write(text + "\n")
     os.replace(table + ".part", table)
     print(f"wrote {table}")
     curves = os.path.join(args.out, "anchor.png")

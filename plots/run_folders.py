@@ -383,8 +383,19 @@ def pool_runs(folders, equivalences=None, judge=refusal):
 
     Returns ({env_id: {script: [runs]}}, [(path, reason) for each refused run]).
     """
+    runs, refused = usable_runs(folders, equivalences, judge)
+    candidates = defaultdict(list)
+    for run in runs:
+        candidates[run.env_id, run.script].append(run)
+    pools, group_refusals = pool_candidates(candidates)
+    return pools, refused + group_refusals
+
+
+def usable_runs(folders, equivalences=None, judge=refusal):
+    """Every run below `folders` that loads and that `judge` passes, identified (its files and
+    flags set, with `equivalences`), and [(path, reason)] for the others."""
     equivalences = equivalences or Equivalences()
-    candidates, refused = defaultdict(list), []
+    runs, refused = [], []
     for path in find_run_dirs(folders):
         try:
             run = load_run(path)
@@ -396,9 +407,8 @@ def pool_runs(folders, equivalences=None, judge=refusal):
             refused.append((path, reason))
         else:
             identify(run, equivalences)
-            candidates[run.env_id, run.script].append(run)
-    pools, group_refusals = pool_candidates(candidates)
-    return pools, refused + group_refusals
+            runs.append(run)
+    return runs, refused
 
 
 def pool_candidates(candidates):

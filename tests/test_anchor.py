@@ -80,20 +80,24 @@ def test_loader_refuses_a_file_without_seed_columns(tmp_path):
         anchor.load_anchor("Hopper-v3", str(path))
 
 
-def write_run(root, seed, steps, returns, total=300_000, script="ddpg_uniform"):
-    """A run folder as the scripts write it, with the evaluation `returns` at `steps`."""
-    path = os.path.join(root, f"{ENV}__{script}__{seed}__{1000 + seed}")
+def write_run(root, seed, steps, returns, total=300_000, script="ddpg_uniform", flags=None,
+              losses=None):  # fmt: skip
+    """A run folder as the scripts write it, with the evaluation `returns` at `steps`, `flags`
+    added to config.json, and progress.csv rows (global_step, qf_loss) from `losses`."""
+    unix_time = 1000 + seed + 100 * bool(flags)  # a setting's runs start after the base's
+    path = os.path.join(root, f"{ENV}__{script}__{seed}__{unix_time}")
     os.makedirs(path)
     config = {"env_id": ENV, "seed": seed, "total_timesteps": total, "eval_every": 5000}
     config["provenance"] = {"git_commit": "c0", "script_blob": "b1", "script_dirty": False}
     with open(os.path.join(path, "config.json"), "w") as f:
-        json.dump(config, f)
+        json.dump({**config, **(flags or {})}, f)
     with open(os.path.join(path, "eval.csv"), "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["global_step", "eval_return_mean"])
         writer.writerows(zip(steps, returns))
     with open(os.path.join(path, "progress.csv"), "w", newline="") as f:
-        csv.writer(f).writerows([["global_step", "sps"], [1000, 100.0]])
+        rows = [(step, 100.0, loss) for step, loss in (losses or [(1000, "")])]
+        csv.writer(f).writerows([["global_step", "sps", "qf_loss"], *rows])
     return path
 
 
@@ -195,3 +199,41 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert done.returncode == 2
     assert len(done.stderr.splitlines()) == 1 and message in done.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_base_pools_each_setting_apart_and_compares_it_with_the_base(tmp_path):
+    base, changed = tmp_path / "field", tmp_path / "cause"
+    long, short = np.arange(5000, 150_001, 5000), np.arange(5000, 100_001, 5000)
+    for seed in range(1, 5):
+        losses = [(50_000, 1.0), (90_000, 10.0 * seed**2), (120_000, 1e6)]  # the last: after 100k
+        write_run(base, seed, long, np.full(len(long), 100.0 + seed), 150_000, losses=losses)
+        write_run(changed, seed, short, np.full(len(short), 500.0 + seed), 100_000,
+                  flags={"hidden_1": 256}, losses=[(50_000, 2.0)])  # fmt: skip
+    write_run(changed, 9, short, np.zeros(len(short)), 100_000, flags={"hidden_1": 64, "tau": 0.1})
+    pools, refused = anchor.pool_by_setting([str(base), str(changed)], str(base), None)
+    assert not refused
+    setting = "uniform: --hidden-1 256 (100,000-step runs)"
+    assert list(pools[ENV]) == ["uniform: base", setting, "uniform: --hidden-1 64 --tau 0.1 (100,000-step runs)"]  # fmt: skip
+    assert [run.seed for run in pools[ENV][setting]] == [1, 2, 3, 4]
+    assert (
+        anchor.largest_critic_loss(pools[ENV]["uniform: base"], 100_000) == 65.0
+    )  # of 10, 40, 90, 160
+    lines = anchor.base_tables(pools, [100_000], reps=100, seed=0)
+    rows = {line.split(" | ")[1]: line for line in lines if line.startswith("| 100,000 |")}
+    # IQM of 101..104: the mean of 102 and 103; every run of the setting beats every base run
+    assert rows[setting].startswith(f"| 100,000 | {setting} | 4 | 502.5 [")
+    assert rows[setting].endswith("| 1.00 [1.00, 1.00] | 2.0 |")
+    assert rows["uniform: base"].startswith("| 100,000 | uniform: base | 4 | 102.5 [")
+    assert rows["uniform: base"].endswith("| n/a | 65.0 |")
+
+
+def test_cli_base_must_be_one_of_the_folders(tmp_path):
+    runs_from_anchor(tmp_path / "runs", 0.0, last=150_000, total=150_000)
+    done = run_cli(tmp_path / "runs", "--base", tmp_path / "other", "--out", tmp_path / "out")
+    assert done.returncode == 2 and "--base" in done.stderr and len(done.stderr.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+    done = run_cli(tmp_path / "runs", "--base", tmp_path / "runs", "--steps", "100000",
+                   "--out", tmp_path / "out", "--reps", 20)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    text = (tmp_path / "out" / "anchor.md").read_text()
+    assert "| 100,000 | uniform: base | 10 |" in text and "200,000" not in text
