@@ -73,18 +73,28 @@ def resample(tasks, reps, rng):
     return [scores[rng.integers(len(scores), size=(reps, len(scores)))] for scores in tasks]
 
 
+def bootstrap_replicates(statistic, *samples, reps=2000, seed=0):
+    """`statistic` on `reps` stratified bootstrap resamples of `samples`, one replicate per row:
+    each sample is a list of per-task arrays with the runs along axis 0, and every sample and
+    every task is resampled on its own (`resample`). The statistic takes `axis`, the axis of
+    the runs (1 here: the replicate axis comes first)."""
+    rng = np.random.default_rng(seed)
+    samples = [[np.asarray(scores, dtype=float) for scores in tasks] for tasks in samples]
+    return statistic(*(resample(tasks, reps, rng) for tasks in samples), axis=1)
+
+
 def stratified_bootstrap_ci(statistic, *samples, reps=2000, size=0.95, seed=0):
     """(point estimate, low, high): `statistic(*samples)` and its percentile bootstrap CI.
 
     Each sample is a list of per-task arrays with the runs along axis 0, e.g. one algorithm's
-    scores. Every sample and every task is resampled on its own (`resample`). The statistic takes
-    `axis`, the axis of the runs: 0 for the data, 1 for the resamples, which carry the replicate
-    axis in front. It may return an array (a curve): the interval is then pointwise. low and
-    high are the (1 - size) / 2 and (1 + size) / 2 quantiles of the replicates. The seed makes
-    the interval reproducible and independent of what was computed before it.
+    scores. Every sample and every task is resampled on its own (`bootstrap_replicates`). The
+    statistic takes `axis`, the axis of the runs: 0 for the data, 1 for the resamples, which
+    carry the replicate axis in front. It may return an array (a curve): the interval is then
+    pointwise. low and high are the (1 - size) / 2 and (1 + size) / 2 quantiles of the
+    replicates. The seed makes the interval reproducible and independent of what was computed
+    before it.
     """
-    rng = np.random.default_rng(seed)
-    samples = [[np.asarray(scores, dtype=float) for scores in tasks] for tasks in samples]
-    replicates = statistic(*(resample(tasks, reps, rng) for tasks in samples), axis=1)
+    replicates = bootstrap_replicates(statistic, *samples, reps=reps, seed=seed)
     low, high = np.percentile(replicates, [50 * (1 - size), 50 * (1 + size)], axis=0)
+    samples = [[np.asarray(scores, dtype=float) for scores in tasks] for tasks in samples]
     return statistic(*samples, axis=0), low, high

@@ -377,14 +377,12 @@ def choose_group(runs):
     return sorted(pooled, key=lambda r: r.seed), refused
 
 
-def pool_runs(folders, equivalences=None, judge=refusal):
-    """Load and pool every run below `folders`, with `equivalences` (read_equivalences; None:
-    no versions are equivalent); `judge(run)` says why a run may not be used, or None.
-
-    Returns ({env_id: {script: [runs]}}, [(path, reason) for each refused run]).
-    """
+def usable_runs(folders, equivalences=None, judge=refusal):
+    """Load every run below `folders` and identify (`identify`, with `equivalences`:
+    read_equivalences; None: no versions are equivalent) each that `judge(run)` accepts (it says
+    why a run may not be used, or None). Returns ([runs], [(path, reason) for each refused run])."""
     equivalences = equivalences or Equivalences()
-    candidates, refused = defaultdict(list), []
+    usable, refused = [], []
     for path in find_run_dirs(folders):
         try:
             run = load_run(path)
@@ -396,16 +394,31 @@ def pool_runs(folders, equivalences=None, judge=refusal):
             refused.append((path, reason))
         else:
             identify(run, equivalences)
-            candidates[run.env_id, run.script].append(run)
-    pools, group_refusals = pool_candidates(candidates)
-    return pools, refused + group_refusals
+            usable.append(run)
+    return usable, refused
 
 
-def pool_candidates(candidates):
-    """Pool usable runs, {(env_id, script): [runs]}, each group by choose_group: returns
-    ({env_id: {script: [runs]}}, [(path, reason) for each run left out])."""
-    pools, refused = defaultdict(dict), []
-    for (env_id, script), runs in sorted(candidates.items()):
-        pools[env_id][script], group_refusals = choose_group(runs)
+def pool_by(runs, key):
+    """Pool identified runs that share `key(run)` (a sortable value), each group by
+    choose_group: returns ({key: [runs]}, [(path, reason) for each run left out]), in key order."""
+    candidates = defaultdict(list)
+    for run in runs:
+        candidates[key(run)].append(run)
+    pools, refused = {}, []
+    for value, group in sorted(candidates.items()):
+        pools[value], group_refusals = choose_group(group)
         refused += group_refusals
-    return dict(pools), refused
+    return pools, refused
+
+
+def pool_runs(folders, equivalences=None, judge=refusal):
+    """Load and pool every run below `folders` (usable_runs), one pool per (env_id, script).
+
+    Returns ({env_id: {script: [runs]}}, [(path, reason) for each refused run]).
+    """
+    runs, refused = usable_runs(folders, equivalences, judge)
+    groups, group_refusals = pool_by(runs, lambda run: (run.env_id, run.script))
+    pools = defaultdict(dict)
+    for (env_id, script), pooled in groups.items():
+        pools[env_id][script] = pooled
+    return dict(pools), refused + group_refusals

@@ -384,3 +384,35 @@ def test_every_committed_run_has_provenance_without_uncommitted_changes():
         provenance = json.loads(path.read_text()).get("provenance")
         assert provenance is not None, path
         assert run_folders.provenance_refusal(provenance) is None, path
+
+
+# ---------------------------------------------------------------- pooling by another key
+
+
+def test_pool_by_pools_each_key_by_the_rules_of_pool_runs(tmp_path):
+    root = str(tmp_path)
+    old_runs(root, seeds=(1, 2))
+    low_tau = [
+        make_run(root, "ddpg_per_rank", seed, RANK, blob=OLD, tau=0.001, unix_time=2000 + seed)
+        for seed in (1, 2)
+    ]
+    again = make_run(root, "ddpg_per_rank", 2, RANK, blob=OLD, tau=0.001, unix_time=3000)
+    other_code = make_run(root, "ddpg_per_rank", 3, RANK, blob=NEW, tau=0.001)
+    runs, refused = run_folders.usable_runs([root])
+    assert refused == [] and len(runs) == 6
+    groups, refused = run_folders.pool_by(runs, lambda run: str(run.flags.get("tau", "none")))
+    assert list(groups) == ["0.001", "none"]  # in key order
+    assert [run.path for run in groups["0.001"]] == [low_tau[0], again]  # seed 2: the newest
+    assert [run.seed for run in groups["none"]] == [1, 2]
+    assert refused == [
+        (
+            other_code,
+            f"ddpg_per_rank.py {NEW} differs from {OLD} (not recorded as equivalent) "
+            "(kept: 3 runs)",
+        ),
+        (low_tau[1], "another run of seed 2 is newer"),
+    ]
+    # pool_runs keeps one group per (env_id, script), the largest: the three runs at tau 0.001.
+    pools, refused = run_folders.pool_runs([root])
+    assert [run.path for run in pools[ENV]["ddpg_per_rank"]] == [low_tau[0], again]
+    assert len(refused) == 4
