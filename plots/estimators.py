@@ -16,6 +16,8 @@ Tasks may have different numbers of runs.
   are resampled with replacement on their own (the tasks are the strata), so each resample has
   the same tasks with the same numbers of runs (rliable's `StratifiedBootstrap`, and
   `StratifiedIndependentBootstrap` when the statistic takes two algorithms' scores).
+  `bootstrap_replicates` gives the replicates themselves, for what an interval does not say
+  (the fraction of replicates above 0).
 """
 
 import numpy as np

@@ -22,7 +22,8 @@ their identities agree. When they split into several groups, the group with the 
 (on a tie, the one with the newest run), a group with provenance always before one without, and
 the others are refused with the reason. Two runs of one seed in the kept group: the newest is kept.
 Runs without provenance (the scripts run by hand, not by sweep/sweep.py) are used, marked, and
-never pooled with runs that have it.
+never pooled with runs that have it. `pool_runs` keeps one group per (env_id, script); `pool_by`
+applies the same rules to groups of another key (plots/sensitivity.py: one per configuration).
 """
 
 import csv

@@ -34,9 +34,11 @@ The statistics. For variant v, task t and setting s, with IQM_v(s) the IQM of v'
     D        = mean over the (task, setting) pairs of |Δ_uniform(s)| - |Δ_PER(s)|
 
 D > 0: the PER variant's returns move less than uniform's. A pair enters D when both variants
-have at least 2 seeds at the setting and at the default (one seed has no spread to resample).
-The interval of D (and of S_v) is the 95% percentile bootstrap in which the seeds of every
-(task, variant, setting) cell are resampled on their own, the scale recomputed in every
+have at least 2 seeds at the setting and at the default (one seed has no spread to resample), and
+when its task's scale is clearly above 0, its 95% CI above 0: a level near 0 would inflate every
+change, and one below 0 is no unit (HalfCheetah-v5 at the defaults, where most runs fail, has an
+IQM of -280). The interval of D (and of S_v) is the 95% percentile bootstrap in which the seeds
+of every (task, variant, setting) cell are resampled on their own, the scale recomputed in every
 replicate. P(PER changes less than uniform) is the fraction of those replicates in which D > 0,
 a replicate with D = 0 counting one half: a bootstrap probability, not a p-value. The verdict on
 the claim, per PER variant and metric, over all tasks: "supported" when D's interval lies above
@@ -567,7 +569,8 @@ def task_section(task, by_script, missing, reps, seed):
 def runs_section(study, not_used):
     """Which configurations went into the numbers, and what was left out and why."""
     lines = [
-        "| task | variant | setting | seeds | script blob | flags not recorded (read as the default) |",
+        "| task | variant | setting | seeds | script blob "
+        "| flags not recorded (read as the default) |",
         "|---|---|---|---|---|---|",
     ]
     for task, by_script in study.tasks.items():
@@ -630,11 +633,12 @@ def markdown(study, command, reps, seed, not_used=""):
             "of |Δ_v(s)|. D: the mean over the (task, setting) pairs of |Δ_uniform(s)| - "
             "|Δ_PER(s)|, so D > 0 when the PER variant's returns move less than uniform's. A "
             f"pair enters when both variants have the setting and the default point with "
-            f"{MIN_PAIR_SEEDS}+ seeds each. Brackets: 95% bootstrap CI, the seeds of every "
-            "(task, variant, setting) cell resampled on their own and the scale recomputed in "
-            "each resample. P(PER changes less): the fraction of those resamples in which D > 0 "
-            "(D = 0 counts one half), a bootstrap probability, not a p-value. PER changes less "
-            "in: the pairs with |Δ_PER| < |Δ_uniform| at the point estimate.",
+            f"{MIN_PAIR_SEEDS}+ seeds each, and the task's scale is clearly above 0 (its 95% CI "
+            "above 0; near 0 it would inflate every change). Brackets: 95% bootstrap CI, the "
+            "seeds of every (task, variant, setting) cell resampled on their own and the scale "
+            "recomputed in each resample. P(PER changes less): the fraction of those resamples "
+            "in which D > 0 (D = 0 counts one half), a bootstrap probability, not a p-value. PER "
+            "changes less in: the pairs with |Δ_PER| < |Δ_uniform| at the point estimate.",
             *d_parts_md,
             "## Claim 6: PER makes DDPG less sensitive to its hyperparameters",
             "The rule, per PER variant and metric, on D over all tasks: **supported** when D's "
@@ -739,9 +743,8 @@ def read_runs(folders, seeds, env_ids):
         fail(f"all {len(refused)} run folders were refused (reasons above)")
     absent = [env_id for env_id in env_ids or [] if env_id not in {run.env_id for run in runs}]
     if absent:
-        fail(
-            f"--env-ids {absent[0]}: no usable runs (tasks: {', '.join(sorted({r.env_id for r in runs}))})"
-        )
+        tasks = ", ".join(sorted({run.env_id for run in runs}))
+        fail(f"--env-ids {absent[0]}: no usable runs (tasks: {tasks})")
     chosen = [
         run
         for run in runs

@@ -252,6 +252,18 @@ def test_d_where_per_changes_as_uniform_does(study_runs):
     assert sensitivity.verdict(*result["d"][1:]) == "not shown"
 
 
+def test_the_scale_is_recomputed_in_every_resample(tmp_path):
+    # Uniform falls by 50, proportional by 10, in every resample: their seeds agree. The scale
+    # pools rank-based's default runs, 0 and 400, with the four at 100: its IQM is 100, and in a
+    # resample 75 (rank-based drew 0 twice, chance 1/4), 100 (1/2) or 175 (400 twice, 1/4).
+    root = tmp_path / "runs"
+    cells = {(UNIFORM, ()): [100, 100], (UNIFORM, NO_L2): [50, 50], (RANK, ()): [0, 400]}
+    cells |= {(PROPORTIONAL, ()): [100, 100], (PROPORTIONAL, NO_L2): [90, 90]}
+    write_cells(root, cells)
+    result, _ = d_result([str(root)], PROPORTIONAL)
+    assert result["d"] == pytest.approx((40 / 100, 40 / 175, 40 / 75))
+
+
 def test_a_tie_in_every_resample_counts_one_half(tmp_path):
     root = tmp_path / "runs"
     constant = {(s, flags): [100, 100] for s in (UNIFORM, RANK) for flags in ((), NO_L2)}
