@@ -75,7 +75,9 @@ def probe(run_dir, episodes, tol):
         # runs from before the network flags existed have the defaults' networks
         hidden = tuple(int(config.get(key, getattr(Args, key))) for key in ("hidden_1", "hidden_2"))
     except (OSError, ValueError, KeyError, TypeError) as error:
-        bad_input(f"{run_dir}: cannot read env_id, seed and the layer sizes from config.json ({error})")
+        bad_input(
+            f"{run_dir}: cannot read env_id, seed and the layer sizes from config.json ({error})"
+        )
     state = load_actor_state(run_dir)  # before the environment: MuJoCo may print warnings
     env = make_env(env_id, seed + 1)
     actor = Actor(

@@ -127,7 +127,11 @@ def bad_runs(tmp_path_factory):
     [
         ("no folder", ["{tmp}/absent"], "no such folder"),
         ("no model", ["{tmp}/nomodel"], "cannot load the actor from model.pt"),
-        ("no config", ["{tmp}/noconfig"], "cannot read env_id, seed and the layer sizes from config.json"),
+        (
+            "no config",
+            ["{tmp}/noconfig"],
+            "cannot read env_id, seed and the layer sizes from config.json",
+        ),
         ("not a model", ["{tmp}/garbage"], "cannot load the actor from model.pt"),
         ("other task", ["{tmp}/other"], "does not fit Hopper-v5's spaces"),
         ("episodes", ["{tmp}/ok", "--episodes", "0"], "--episodes 0"),
