@@ -56,7 +56,7 @@ from estimators import (  # noqa: E402
 )
 from run_folders import (  # noqa: E402
     EquivalenceError,
-    choose_group,
+    pool_by,
     pool_runs,
     read_columns,
     read_equivalences,
@@ -167,24 +167,22 @@ def pool_by_setting(folders, base_folder, equivalences, judge=refusal):
     base comes first, then the settings in the order their first runs started."""
     runs, refused = usable_runs(folders, equivalences, judge)
     inside = os.path.abspath(base_folder) + os.sep
-    base_runs, settings = defaultdict(list), defaultdict(list)
-    for run in runs:
-        if os.path.abspath(run.path).startswith(inside):
-            base_runs[run.env_id, run.script].append(run)
-        settings[run.env_id, run.script, json.dumps(run.flags, sort_keys=True)].append(run)
-    bases = {key: choose_group(group)[0][0] for key, group in base_runs.items()}
+    in_base = [run for run in runs if os.path.abspath(run.path).startswith(inside)]
+    bases, _ = pool_by(in_base, lambda run: (run.env_id, run.script))
+    settings, setting_refusals = pool_by(
+        runs, lambda run: (run.env_id, run.script, json.dumps(run.flags, sort_keys=True))
+    )
     pools = defaultdict(dict)
-    for (env_id, script, _), group in sorted(
+    for (env_id, script, _), kept in sorted(
         settings.items(), key=lambda item: min(run.unix_time for run in item[1])
     ):
-        kept, group_refusals = choose_group(group)
-        refused += group_refusals
-        pools[env_id][setting_label(kept[0], bases.get((env_id, script)))] = kept
+        base = bases.get((env_id, script), [None])[0]
+        pools[env_id][setting_label(kept[0], base)] = kept
     for env_id, by_label in pools.items():  # the base first
         pools[env_id] = dict(
             sorted(by_label.items(), key=lambda item: not item[0].endswith(": base"))
         )
-    return dict(pools), refused
+    return dict(pools), refused + setting_refusals
 
 
 def returns_at(runs, step):
