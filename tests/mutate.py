@@ -52,6 +52,12 @@ MUTANTS = [
     (ALL, "actor_loss = -qf(batch.observations, actor(batch.observations)).mean()", "actor_loss = -qf_target(batch.observations, actor(batch.observations)).mean()", "actor loss: target critic"),
     (ALL, "actor_loss = -qf(batch.observations, actor(batch.observations)).mean()", "actor_loss = -qf(batch.next_observations, actor(batch.next_observations)).mean()", "actor loss at s'"),
     (ALL, "torch.optim.Adam(actor_params, lr=args.actor_lr", "torch.optim.Adam(actor_params, lr=args.critic_lr", "actor learning rate"),
+    # the networks
+    (ALL, "init_uniform_(self.fc_q, output_init)", "init_uniform_(self.fc_q, 3e-3)", "critic output init ignores --output-init"),
+    (ALL, "init_uniform_(self.fc_mu, output_init)", "init_hidden_(self.fc_mu)", "actor output init as a hidden layer's"),
+    (ALL, "        if self.action_layer == 1:\n            obs = torch.cat", "        if self.action_layer == 2:\n            obs = torch.cat", "critic: the action at the input for layer 2"),
+    (ALL, "hidden, args.critic_action_layer, output_init", "hidden, 2, output_init", "--critic-action-layer ignored"),
+    (ALL, "self.fc2 = nn.Linear(hidden[0], hidden[1])", "self.fc2 = nn.Linear(hidden[0], 300)", "actor: --hidden-2 ignored"),
     # soft updates
     (ALL, "torch._foreach_lerp_(target_params, online_params, args.tau)", "torch._foreach_lerp_(target_params, online_params, 1 - args.tau)", "soft update toward 1 - tau"),
     (ALL, "torch._foreach_lerp_(target_params, online_params, args.tau)", "torch._foreach_lerp_(online_params, target_params, args.tau)", "soft update of the online nets"),
@@ -126,7 +132,7 @@ def kill_suite(files):
     """The fast tests of the mutated scripts: test_formulas for those scripts, all of
     test_buffers, and test_scripts but for its end-to-end runs (minutes, and covered above)."""
     stems = " or ".join(Path(f).stem for f in files)
-    fast = "ou or tiny or bad or bound or interface or defaults"
+    fast = "ou or tiny or bad or bound or interface or defaults or networks or action"
     return [
         ["tests/test_formulas.py", "-k", stems],
         ["tests/test_buffers.py"],
