@@ -361,16 +361,24 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
     return "\n".join(lines)
 
 
-def figure(pools, anchors, path, reps, seed):
-    """anchor.png: per task, our variants' curves and the anchor's over the same steps."""
-    fig, axes = plt.subplots(1, len(pools), figsize=(5 * len(pools), 4), squeeze=False)
-    for ax, (env_id, runs_by_script) in zip(axes[0], pools.items()):
+def figure(pools, anchors, path, reps, seed, up_to=None):
+    """anchor.png: per task, our variants' curves and the anchor's over the same steps, side by
+    side; with up_to (a base's settings, whose names are long), one task per row up to that step,
+    each setting in the same color in every row, the legend beside the panel."""
+    labels = list(VARIANTS.values())
+    for by_label in pools.values():
+        labels += [label for label in by_label if label not in labels]
+    rows, columns = (len(pools), 1) if up_to else (1, len(pools))
+    size = (13, 3.6 * len(pools)) if up_to else (5 * len(pools), 4)
+    fig, axes = plt.subplots(rows, columns, figsize=size, squeeze=False)
+    for ax, (env_id, runs_by_script) in zip(axes.flat, pools.items()):
         last = 0
-        for i, (label, runs) in enumerate(runs_by_script.items()):
+        for label, runs in runs_by_script.items():
             steps, returns = figures.step_curves(runs)
-            line_color = figures.color(label, VARIANTS.values()) or f"C{i}"
-            figures.draw(ax, steps, returns, label, line_color, reps, seed)
-            last = max(last, steps[-1])
+            shown = steps <= (up_to or steps[-1])
+            line_color = figures.color(label, labels)
+            figures.draw(ax, steps[shown], returns[:, shown], label, line_color, reps, seed)
+            last = max(last, steps[shown][-1])
         anchor = anchors[env_id]
         shown = anchor.steps <= last
         if shown.any():
@@ -378,7 +386,10 @@ def figure(pools, anchors, path, reps, seed):
             returns = anchor.returns[:, shown]
             figures.draw(ax, anchor.steps[shown], returns, label, ANCHOR_COLOR, reps, seed)
         ax.set(title=env_id, xlabel="environment steps", ylabel="evaluation return")
-        ax.legend(fontsize=8)
+        if up_to:
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        else:
+            ax.legend(fontsize=8)
     fig.suptitle("Ours against Tianshou's DDPG: IQM across seeds, shaded: 95% bootstrap CI")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -467,7 +478,7 @@ def main(argv=None):
     os.replace(table + ".part", table)
     print(f"wrote {table}")
     curves = os.path.join(args.out, "anchor.png")
-    figure(pools, anchors, curves, args.reps, args.seed)
+    figure(pools, anchors, curves, args.reps, args.seed, max(args.steps) if args.base else None)
     print(f"wrote {curves}")
 
 
