@@ -28,7 +28,7 @@ task of each setting against that base: P(setting > base), and the largest mean 
 episode so far (a critic that diverges shows there first). This is how the study of what
 separates the field runs from Tianshou's is read, one change at a time:
 
-    python plots/anchor.py sweep/field sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
+    python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
 
 Bad input prints one line on stderr and exits with code 2.
 """
