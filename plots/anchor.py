@@ -48,7 +48,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import figures  # noqa: E402
-from analyze import VARIANTS  # noqa: E402
+from analyze import VARIANTS, fail, triple  # noqa: E402
 from estimators import (  # noqa: E402
     average_probability_of_improvement,
     pooled_iqm,
@@ -282,12 +282,6 @@ def base_tables(pools, steps, reps, seed):
     return lines
 
 
-def triple(values, digits):
-    """'point [low, high]'."""
-    point, low, high = values
-    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
-
-
 def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots", base=None):
     """anchor.md, to be written into the folder out: the per-task tables, then P(ours >
     Tianshou) averaged over the tasks; with base (the folder of the base runs), each setting
@@ -394,12 +388,6 @@ def figure(pools, anchors, path, reps, seed, up_to=None):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def fail(message):
-    """Bad input: one line on stderr, exit code 2."""
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
 
 
 def parse_args(argv):

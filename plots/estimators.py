@@ -96,7 +96,7 @@ def stratified_bootstrap_ci(statistic, *samples, reps=2000, size=0.95, seed=0):
     replicates. The seed makes the interval reproducible and independent of what was computed
     before it.
     """
+    samples = [[np.asarray(scores, dtype=float) for scores in tasks] for tasks in samples]
     replicates = bootstrap_replicates(statistic, *samples, reps=reps, seed=seed)
     low, high = np.percentile(replicates, [50 * (1 - size), 50 * (1 + size)], axis=0)
-    samples = [[np.asarray(scores, dtype=float) for scores in tasks] for tasks in samples]
     return statistic(*samples, axis=0), low, high

@@ -74,9 +74,11 @@ from analyze import (  # noqa: E402
     area_under_curve,
     cell,
     estimate,
+    fail,
     final_return,
     first_reach,
     improvement_cell,
+    triple,
 )
 from estimators import bootstrap_replicates, iqm, pooled_iqm  # noqa: E402
 from run_folders import (  # noqa: E402
@@ -96,12 +98,6 @@ DEFAULT = "default"  # the setting label of a default point
 METRICS = [("final", "final return", final_return), ("auc", "AUC", area_under_curve)]
 MIN_PAIR_SEEDS = 2  # seeds every cell of a (task, setting) pair needs to enter D
 PER_VARIANTS = [script for script in VARIANTS if script != BASELINE]
-
-
-def fail(message):
-    """Bad input: one line on stderr, exit code 2."""
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
 
 
 # ---------------------------------------------------------------- configurations
@@ -432,12 +428,6 @@ def verdict(low, high):
     return "not shown"
 
 
-def triple(values, digits=3):
-    """'point [low, high]'."""
-    point, low, high = values
-    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
-
-
 def task_name(task):
     """'Hopper-v5, 100,000 steps'."""
     return f"{task[0]}, {task[1]:,} steps"
@@ -465,7 +455,7 @@ def d_row(name, result, pairs, per):
         str(len(pairs)),
         f"{next(iter(scales)):,.0f}" if len(scales) == 1 else "-",
     ]
-    cells += [triple(result[key]) for key in ("s_uniform", "s_per", "d")]
+    cells += [triple(result[key], 3) for key in ("s_uniform", "s_per", "d")]
     cells += [f"{result['p']:.3f}", f"{result['fewer']} of {len(pairs)}"]
     return "| " + " | ".join(cells) + " |"
 
@@ -503,7 +493,7 @@ def verdict_lines(overall_by_metric):
         for (_, name, _), overall in zip(METRICS, overall_by_metric):
             d = overall[per]
             found = "not shown (no setting to compare)" if d is None else f"**{verdict(*d[1:])}**"
-            parts.append(f"{name} {found}" + (f", D = {triple(d)}" if d is not None else ""))
+            parts.append(f"{name} {found}" + (f", D = {triple(d, 3)}" if d is not None else ""))
         lines.append(f"- {label(per)}: " + "; ".join(parts) + ".")
     return "\n".join(lines)
 
