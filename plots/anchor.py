@@ -56,6 +56,7 @@ from estimators import (  # noqa: E402
 )
 from run_folders import (  # noqa: E402
     EquivalenceError,
+    flag_option,
     pool_by,
     pool_runs,
     read_columns,
@@ -152,7 +153,7 @@ def setting_label(run, base):
         for key in set(run.flags) | set(base.flags)
         if key != "total_timesteps" and run.flags.get(key) != base.flags.get(key)
     )
-    options = " ".join(f"--{key.replace('_', '-')} {run.flags.get(key)}" for key in keys)
+    options = " ".join(flag_option(key, run.flags.get(key)) for key in keys)
     label = f"{variant}: {options or 'base'}"
     total = run.flags.get("total_timesteps")
     if total != base.flags.get("total_timesteps"):
@@ -238,12 +239,20 @@ def anchored_pools(pools):
 
 def largest_critic_loss(runs, step):
     """The median over runs of the largest mean critic loss of an episode that ended by `step`
-    (NaN for a run with no update by then)."""
+    (NaN for a run with no update by then, or whose progress.csv has no qf_loss)."""
     largest = []
     for run in runs:
-        losses = run.progress.get("qf_loss", np.array([]))[run.progress["global_step"] <= step]
+        if "qf_loss" not in run.progress:
+            largest.append(np.nan)
+            continue
+        losses = run.progress["qf_loss"][run.progress["global_step"] <= step]
         largest.append(np.nanmax(losses) if np.isfinite(losses).any() else np.nan)
     return float(np.median(largest))
+
+
+def loss_cell(loss):
+    """A critic loss for the table: n/a where a run had none."""
+    return f"{loss:,.1f}" if np.isfinite(loss) else "n/a"
 
 
 def base_tables(pools, steps, reps, seed):
@@ -277,7 +286,7 @@ def base_tables(pools, steps, reps, seed):
                 lines.append(
                     f"| {step:,} | {label} | {len(scores)} | "
                     f"{triple(interval([[scores]], reps, seed), 1)} | {p} "
-                    f"| {largest_critic_loss(runs, step):,.1f} |"
+                    f"| {loss_cell(largest_critic_loss(runs, step))} |"
                 )
     return lines
 

@@ -100,6 +100,14 @@ def episodes_finished(run, steps):
     return np.searchsorted(run.progress["global_step"], steps, side="right")
 
 
+def flag_option(name, value):
+    """A flag as on the command line: `--critic-l2 0`, `--tau 0.005`, `--no-cuda`."""
+    flag = "--" + name.replace("_", "-")
+    if isinstance(value, bool):
+        return flag if value else f"--no-{flag[2:]}"
+    return f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
+
+
 def find_run_dirs(folders):
     """Every folder below `folders` (or one of them) named like a run and holding config.json,
     except below folders whose names start with "_": the sweep keeps the runs it has not

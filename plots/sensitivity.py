@@ -86,6 +86,7 @@ from run_folders import (  # noqa: E402
     POOL_IGNORES,
     EquivalenceError,
     find_run_dirs,
+    flag_option,
     pool_by,
     read_equivalences,
     usable_runs,
@@ -127,20 +128,12 @@ def configuration_key(run):
     return run.env_id, run.script, run.config["total_timesteps"], flags
 
 
-def flag_label(name, value):
-    """A flag as on the command line: `--critic-l2 0`, `--no-cuda`."""
-    flag = "--" + name.replace("_", "-")
-    if isinstance(value, bool):
-        return flag if value else f"--no-{flag[2:]}"
-    return f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
-
-
 def compare_with_defaults(flags, defaults):
     """(differences, unrecorded): the flags whose values differ from the defaults, as
     (order, label), and the default flags that `flags` lacks (its version had none)."""
     order = {name: i for i, name in enumerate(defaults)}
     differences = [
-        ((order.get(name, len(order)), name, value), flag_label(name, value))
+        ((order.get(name, len(order)), name, value), flag_option(name, value))
         for name, value in flags.items()
         if name not in defaults or defaults[name] != value
     ]
@@ -678,13 +671,14 @@ def figure(study, path, reps, seed):
 # ---------------------------------------------------------------- the command
 
 
-def parse_seeds(text):
-    """The seeds of --seeds ("1-5", "1,3,7-9") as a set; ValueError for anything else."""
+def parse_seeds(tokens):
+    """The seeds of --seeds (as the sweep takes them: "1-5", "1 3 5", "1-3 7") as a set;
+    ValueError naming the first token that is neither a seed nor a range."""
     seeds = set()
-    for part in text.split(","):
-        match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+    for token in tokens:
+        match = re.fullmatch(r"(\d+)(?:-(\d+))?", token)
         if not match or int(match[2] or match[1]) < int(match[1]):
-            raise ValueError(part)
+            raise ValueError(token)
         seeds.update(range(int(match[1]), int(match[2] or match[1]) + 1))
     return seeds
 
@@ -694,7 +688,9 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
     parser.add_argument("--out", default="plots/sensitivity", help="folder for the outputs")
-    parser.add_argument("--seeds", help="the seeds to use, e.g. 1-5 or 1,3,5 (default: all)")
+    parser.add_argument(
+        "--seeds", nargs="+", help="the seeds to use: 1-5, or 1 3 5, or 1-3 7 (default: all)"
+    )
     parser.add_argument("--env-ids", nargs="+", help="the tasks to use (default: all)")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
@@ -712,8 +708,8 @@ def check_args(args):
         fail(f"--reps must be at least 1, got {args.reps}")
     try:
         seeds = parse_seeds(args.seeds) if args.seeds is not None else None
-    except ValueError:
-        fail(f"--seeds {args.seeds!r}: give seeds like 1-5 or 1,3,5")
+    except ValueError as error:
+        fail(f"--seeds: {error.args[0]!r} is neither a seed nor a range like 1-5")
     if not find_run_dirs(args.folders):
         fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
     return seeds

@@ -318,12 +318,12 @@ def test_the_markdown_shows_d_p_and_the_verdicts(study_runs, tmp_path, capsys):
 
 
 def test_the_seeds_filter(study_runs, tmp_path, capsys):
-    markdown, _ = run_main(study_runs, tmp_path / "out", "--seeds", "1,3", capsys=capsys)
+    markdown, _ = run_main(study_runs, tmp_path / "out", "--seeds", "1", "3", capsys=capsys)
     assert table_row(markdown, f"### {IDP}", L2)[1:3] == ["uniform", "2"]
     assert "12 usable runs of other seeds or tasks (--seeds, --env-ids) not used." in markdown
     study = study_of(study_runs, seeds={1, 3})
     assert [r.seed for r in study.tasks[IDP, 5000][UNIFORM]["default"].runs] == [1, 3]
-    assert sensitivity.parse_seeds("1-3,7") == {1, 2, 3, 7}
+    assert sensitivity.parse_seeds(["1-3", "7"]) == {1, 2, 3, 7}
 
 
 def test_stage_2_default_points_from_the_reproduction_and_one_setting(tmp_path, capsys):
@@ -376,9 +376,10 @@ def test_the_command_writes_the_table_and_the_figure_and_repeats_itself(study_ru
     [
         (["missing-folder"], "no such folder: missing-folder"),
         (["EMPTY"], "no run folders"),
-        (["RUNS", "--seeds", "1-"], "--seeds '1-': give seeds like 1-5 or 1,3,5"),
-        (["RUNS", "--seeds", "5-1"], "--seeds '5-1'"),
-        (["RUNS", "--seeds", "one"], "--seeds 'one'"),
+        (["RUNS", "--seeds", "1-"], "--seeds: '1-' is neither a seed nor a range like 1-5"),
+        (["RUNS", "--seeds", "1", "5-1"], "--seeds: '5-1'"),
+        (["RUNS", "--seeds", "1,3"], "--seeds: '1,3'"),
+        (["RUNS", "--seeds", "one"], "--seeds: 'one'"),
         (["RUNS", "--seeds", "9"], "no usable run of the chosen --seeds and --env-ids"),
         (["RUNS", "--env-ids", "Walker2d-v5"], "--env-ids Walker2d-v5: no usable runs"),
         (["RUNS", "--reps", "0"], "--reps must be at least 1"),
