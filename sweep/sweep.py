@@ -144,10 +144,14 @@ PRESETS = {
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
     ]),
     "cause": Preset("the field settings with one change each towards Tianshou's DDPG, on "
-                    "Walker2d-v5 and Hopper-v5, 100,000 steps: 30 runs", "sweep/cause", [
-        (["ddpg_uniform"], LOCOMOTION[1::-1], [seed], 100_000,
-         with_flags(FIELD, change) + ["--eval-every", "5000"])
-        for seed in range(1, 4) for change in CAUSES  # seed 1 of every change first
+                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps: "
+                    "33 runs", "sweep/cause", [
+        *[(["ddpg_uniform"], LOCOMOTION[1::-1], [seed], 100_000,
+           with_flags(FIELD, change) + ["--eval-every", "5000"])
+          for seed in range(1, 4) for change in CAUSES],  # seed 1 of every change first
+        # HalfCheetah's first look at these settings, without the warm-up, fell behind Tianshou
+        (["ddpg_uniform"], LOCOMOTION[2:], range(1, 4), 100_000,
+         with_flags(FIELD, CAUSES[-1]) + ["--eval-every", "5000"]),
     ]),
     "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
                     "sweep/no_l2", [

@@ -495,7 +495,7 @@ def test_flags_each_script_takes_pass(tmp_path):
 
 
 def test_presets():
-    sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 30, "no-l2": 15, "sensitivity": 165}
+    sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 33, "no-l2": 15, "sensitivity": 165}
     assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
     for name in sweep.PRESETS:
         runs = sweep.preset_runs(name)
@@ -527,6 +527,10 @@ def test_presets():
         {"output_init": "0.0577"},
         {"random_steps": "0"},
     ]
+    assert [(run.env_id, run.seed) for run in cause[30:]] == [
+        ("HalfCheetah-v5", s) for s in (1, 2, 3)
+    ]
+    assert changes[30:] == [{"random_steps": "0"}] * 3
     assert all(len(run.extra) == len(set(run.extra[::2])) * 2 for run in cause)  # no flag twice
 
 
