@@ -242,10 +242,8 @@ def largest_critic_loss(runs, step):
     (NaN for a run with no update by then, or whose progress.csv has no qf_loss)."""
     largest = []
     for run in runs:
-        if "qf_loss" not in run.progress:
-            largest.append(np.nan)
-            continue
-        losses = run.progress["qf_loss"][run.progress["global_step"] <= step]
+        steps = run.progress["global_step"]
+        losses = run.progress.get("qf_loss", np.full(len(steps), np.nan))[steps <= step]
         largest.append(np.nanmax(losses) if np.isfinite(losses).any() else np.nan)
     return float(np.median(largest))
 

@@ -104,12 +104,13 @@ def with_flags(base, changes):
 # What makes the field runs differ from Tianshou's DDPG, one change at a time from the field
 # settings: Tianshou's networks whole, each of their three differences from ours, and no random
 # warm-up (the policy's own noisy actions before the first update, as in the paper's runs).
+NO_WARM_UP = ["--random-steps", "0"]
 CAUSES = [
     ["--hidden-1", "256", "--hidden-2", "256", "--critic-action-layer", "1", "--output-init", "0.0625"],
     ["--hidden-1", "256", "--hidden-2", "256"],
     ["--critic-action-layer", "1"],
     ["--output-init", "0.0577"],  # torch's default init of the 300-unit output layers: 1/sqrt(300)
-    ["--random-steps", "0"],
+    NO_WARM_UP,
 ]  # fmt: skip
 # The settings the sensitivity study varies, one at a time, from the paper's defaults.
 SENSITIVITY = [
@@ -151,7 +152,7 @@ PRESETS = {
           for seed in range(1, 4) for change in CAUSES],  # seed 1 of every change first
         # HalfCheetah's first look at these settings, without the warm-up, fell behind Tianshou
         (["ddpg_uniform"], LOCOMOTION[2:], range(1, 4), 100_000,
-         with_flags(FIELD, CAUSES[-1]) + ["--eval-every", "5000"]),
+         with_flags(FIELD, NO_WARM_UP) + ["--eval-every", "5000"]),
     ]),
     "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
                     "sweep/no_l2", [
