@@ -204,12 +204,6 @@ def cell(summary, digits=0):
     return f"{point:,.{digits}f} [{low:,.{digits}f}, {high:,.{digits}f}]"
 
 
-def triple(values, digits):
-    """'point [low, high]'."""
-    point, low, high = values
-    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
-
-
 def records_by_task(pools):
     """{env_id: {script: [run_record per seed]}}."""
     return {

@@ -48,7 +48,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import figures  # noqa: E402
-from analyze import VARIANTS, fail, triple  # noqa: E402
+from analyze import VARIANTS, cell, fail  # noqa: E402
 from estimators import (  # noqa: E402
     average_probability_of_improvement,
     pooled_iqm,
@@ -279,11 +279,11 @@ def base_tables(pools, steps, reps, seed):
                     continue
                 p = "n/a"
                 if len(base_scores) and runs is not base:
-                    p = triple(interval([[scores], [base_scores]], reps, seed,
+                    p = cell(interval([[scores], [base_scores]], reps, seed,
                                         average_probability_of_improvement), 2)  # fmt: skip
                 lines.append(
                     f"| {step:,} | {label} | {len(scores)} | "
-                    f"{triple(interval([[scores]], reps, seed), 1)} | {p} "
+                    f"{cell(interval([[scores]], reps, seed), 1)} | {p} "
                     f"| {loss_cell(largest_critic_loss(runs, step))} |"
                 )
     return lines
@@ -335,9 +335,9 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
                     continue
                 by_script_step[label, row["step"]][env_id] = row["scores"]
                 lines.append(
-                    f"| {row['step']:,} | {label} | {row['n_ours']} | {triple(row['ours'], 1)} "
-                    f"| {triple(row['theirs'], 1)} ({row['n_theirs']} seeds) "
-                    f"| {triple(row['p'], 2)} |"
+                    f"| {row['step']:,} | {label} | {row['n_ours']} | {cell(row['ours'], 1)} "
+                    f"| {cell(row['theirs'], 1)} ({row['n_theirs']} seeds) "
+                    f"| {cell(row['p'], 2)} |"
                 )
         if missing:
             lines += ["", "Missing:", "", *missing]
@@ -356,7 +356,7 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
             ours = [scores[0] for scores in tasks.values()]
             theirs = [scores[1] for scores in tasks.values()]
             p = interval([ours, theirs], reps, seed, average_probability_of_improvement)
-            lines.append(f"| {step:,} | {label} | {triple(p, 2)} |")
+            lines.append(f"| {step:,} | {label} | {cell(p, 2)} |")
     if base:
         lines += base_tables(pools, steps, reps, seed)
     return "\n".join(lines)

@@ -78,7 +78,6 @@ from analyze import (  # noqa: E402
     final_return,
     first_reach,
     improvement_cell,
-    triple,
 )
 from estimators import bootstrap_replicates, iqm, pooled_iqm  # noqa: E402
 from run_folders import (  # noqa: E402
@@ -448,7 +447,7 @@ def d_row(name, result, pairs, per):
         str(len(pairs)),
         f"{next(iter(scales)):,.0f}" if len(scales) == 1 else "-",
     ]
-    cells += [triple(result[key], 3) for key in ("s_uniform", "s_per", "d")]
+    cells += [cell(result[key], 3) for key in ("s_uniform", "s_per", "d")]
     cells += [f"{result['p']:.3f}", f"{result['fewer']} of {len(pairs)}"]
     return "| " + " | ".join(cells) + " |"
 
@@ -486,7 +485,7 @@ def verdict_lines(overall_by_metric):
         for (_, name, _), overall in zip(METRICS, overall_by_metric):
             d = overall[per]
             found = "not shown (no setting to compare)" if d is None else f"**{verdict(*d[1:])}**"
-            parts.append(f"{name} {found}" + (f", D = {triple(d, 3)}" if d is not None else ""))
+            parts.append(f"{name} {found}" + (f", D = {cell(d, 3)}" if d is not None else ""))
         lines.append(f"- {label(per)}: " + "; ".join(parts) + ".")
     return "\n".join(lines)
 

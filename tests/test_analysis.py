@@ -87,6 +87,13 @@ def test_bootstrap_of_two_values_by_hand():
     assert (point, low, high) == (0.5, 0.0, 1.0)
 
 
+def test_every_table_writes_an_interval_in_one_format():
+    assert analyze.cell((4833.72, 1053.8, 12000.0), digits=1) == "4,833.7 [1,053.8, 12,000.0]"
+    assert analyze.cell((0.5, 0.25, 0.75), digits=2) == "0.50 [0.25, 0.75]"
+    assert analyze.cell((1234.0, np.nan, np.nan)) == "1,234 (no CI: 1 seed)"
+    assert analyze.cell(None) == "n/a"
+
+
 def test_bootstrap_is_stratified_over_tasks():
     # each resample keeps three runs of each task, so the pooled values are always 0 0 0 1 1 1
     # and their IQM always 1/2; a bootstrap over all six runs together would vary

@@ -416,3 +416,11 @@ def test_pool_by_pools_each_key_by_the_rules_of_pool_runs(tmp_path):
     pools, refused = run_folders.pool_runs([root])
     assert [run.path for run in pools[ENV]["ddpg_per_rank"]] == [low_tau[0], again]
     assert len(refused) == 4
+
+
+def test_flag_option_writes_flags_as_on_the_command_line():
+    flag_option = run_folders.flag_option
+    assert flag_option("critic_l2", 0.0) == "--critic-l2 0"
+    assert flag_option("output_init", 0.0577) == "--output-init 0.0577"
+    assert flag_option("buffer_size", 100000) == "--buffer-size 100000"
+    assert flag_option("cuda", True) == "--cuda" and flag_option("cuda", False) == "--no-cuda"

@@ -239,15 +239,6 @@ def test_cli_base_must_be_one_of_the_folders(tmp_path):
     assert "| 100,000 | uniform: base | 10 |" in text and "200,000" not in text
 
 
-def test_flag_option_writes_flags_as_on_the_command_line():
-    from run_folders import flag_option
-
-    assert flag_option("critic_l2", 0.0) == "--critic-l2 0"
-    assert flag_option("output_init", 0.0577) == "--output-init 0.0577"
-    assert flag_option("buffer_size", 100000) == "--buffer-size 100000"
-    assert flag_option("cuda", True) == "--cuda" and flag_option("cuda", False) == "--no-cuda"
-
-
 def test_a_run_without_critic_losses_gets_n_a(tmp_path):
     path = write_run(tmp_path / "field", 1, np.arange(5000, 100_001, 5000), np.ones(20), 100_000)
     with open(os.path.join(path, "progress.csv"), "w") as f:
