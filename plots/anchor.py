@@ -25,7 +25,8 @@ included) are used up to the step each has reached, and every number says how ma
 With --base FOLDER, every setting is its own pool (the runs of one script with the same flags),
 named by the flags where it differs from the runs below FOLDER, and anchor.md gains a table per
 task of each setting against that base: P(setting > base), and the largest mean critic loss of an
-episode so far (a critic that diverges shows there first). This is how the study of what
+episode so far (a critic that diverges shows there first); critic_loss.png shows, per run, its
+return at the last of --steps against that loss. This is how the study of what
 separates the field runs from Tianshou's is read, one change at a time:
 
     python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
@@ -186,14 +187,16 @@ def pool_by_setting(folders, base_folder, equivalences, judge=refusal):
     return dict(pools), refused + setting_refusals
 
 
+def return_at(run, step):
+    """The run's evaluation return at `step` exactly; NaN where it has no evaluation there."""
+    hits = np.flatnonzero(run.evals["global_step"] == step)
+    return run.evals["eval_return_mean"][hits[0]] if len(hits) else np.nan
+
+
 def returns_at(runs, step):
     """The evaluation return of each run that has an evaluation at `step` exactly."""
-    found = []
-    for run in runs:
-        hits = np.flatnonzero(run.evals["global_step"] == step)
-        if len(hits):
-            found.append(run.evals["eval_return_mean"][hits[0]])
-    return np.array(found)
+    found = np.array([return_at(run, step) for run in runs])
+    return found[np.isfinite(found)]
 
 
 def interval(scores_list, reps, seed, statistic=pooled_iqm):
@@ -237,15 +240,17 @@ def anchored_pools(pools):
     return {env_id: pools[env_id] for env_id in ANCHOR_TASKS if env_id in pools}
 
 
+def critic_loss_by(run, step):
+    """The largest mean critic loss of an episode of the run that ended by `step`; NaN for a run
+    with no update by then, or whose progress.csv has no qf_loss."""
+    steps = run.progress["global_step"]
+    losses = run.progress.get("qf_loss", np.full(len(steps), np.nan))[steps <= step]
+    return np.nanmax(losses) if np.isfinite(losses).any() else np.nan
+
+
 def largest_critic_loss(runs, step):
-    """The median over runs of the largest mean critic loss of an episode that ended by `step`
-    (NaN for a run with no update by then, or whose progress.csv has no qf_loss)."""
-    largest = []
-    for run in runs:
-        steps = run.progress["global_step"]
-        losses = run.progress.get("qf_loss", np.full(len(steps), np.nan))[steps <= step]
-        largest.append(np.nanmax(losses) if np.isfinite(losses).any() else np.nan)
-    return float(np.median(largest))
+    """The median over runs of critic_loss_by (NaN where a run has none)."""
+    return float(np.median([critic_loss_by(run, step) for run in runs]))
 
 
 def loss_cell(loss):
@@ -362,13 +367,19 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
     return "\n".join(lines)
 
 
+def pool_labels(pools):
+    """Every variant or setting of the pools in one order, which gives each its color."""
+    labels = list(VARIANTS.values())
+    for by_label in pools.values():
+        labels += [label for label in by_label if label not in labels]
+    return labels
+
+
 def figure(pools, anchors, path, reps, seed, up_to=None):
     """anchor.png: per task, our variants' curves and the anchor's over the same steps, side by
     side; with up_to (a base's settings, whose names are long), one task per row up to that step,
     each setting in the same color in every row, the legend beside the panel."""
-    labels = list(VARIANTS.values())
-    for by_label in pools.values():
-        labels += [label for label in by_label if label not in labels]
+    labels = pool_labels(pools)
     rows, columns = (len(pools), 1) if up_to else (1, len(pools))
     size = (13, 3.6 * len(pools)) if up_to else (5 * len(pools), 4)
     fig, axes = plt.subplots(rows, columns, figsize=size, squeeze=False)
@@ -393,6 +404,30 @@ def figure(pools, anchors, path, reps, seed, up_to=None):
             ax.legend(fontsize=8)
     fig.suptitle("Ours against Tianshou's DDPG: IQM across seeds, shaded: 95% bootstrap CI")
     fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def critic_figure(pools, path, step):
+    """critic_loss.png: per task, one point per run, its evaluation return at `step` against the
+    largest mean critic loss of an episode by then (log scale), each setting in its anchor.png
+    color. A run whose critic diverged lies far to the right."""
+    labels = pool_labels(pools)
+    fig, axes = plt.subplots(1, len(pools), figsize=(5 * len(pools), 5), squeeze=False)
+    handles = {}
+    for ax, (env_id, by_label) in zip(axes.flat, pools.items()):
+        for label, runs in by_label.items():
+            points = np.array([(critic_loss_by(run, step), return_at(run, step)) for run in runs])
+            points = points[np.isfinite(points).all(axis=1)]
+            if len(points):
+                line_color = figures.color(label, labels)
+                handles[label] = ax.scatter(*points.T, color=line_color, s=24, label=label)
+        ax.set(title=env_id, xscale="log", ylabel=f"evaluation return at {step:,} steps")
+        ax.set_xlabel(f"largest mean critic loss of an episode by {step:,} steps")
+    fig.legend(handles.values(), handles.keys(), loc="lower center", fontsize=7, ncol=2)
+    fig.suptitle("Each run's return against its critic's largest loss")
+    legend_rows = (len(handles) + 1) // 2
+    fig.tight_layout(rect=(0, 0.04 + 0.032 * legend_rows, 1, 1))  # room for the legend below
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -475,6 +510,10 @@ def main(argv=None):
     curves = os.path.join(args.out, "anchor.png")
     figure(pools, anchors, curves, args.reps, args.seed, max(args.steps) if args.base else None)
     print(f"wrote {curves}")
+    if args.base:
+        losses = os.path.join(args.out, "critic_loss.png")
+        critic_figure(pools, losses, max(args.steps))
+        print(f"wrote {losses}")
 
 
 if __name__ == "__main__":

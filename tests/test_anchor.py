@@ -225,6 +225,10 @@ def test_base_pools_each_setting_apart_and_compares_it_with_the_base(tmp_path):
     assert rows[setting].endswith("| 1.00 [1.00, 1.00] | 2.0 |")
     assert rows["uniform: base"].startswith("| 100,000 | uniform: base | 4 | 102.5 [")
     assert rows["uniform: base"].endswith("| n/a | 65.0 |")
+    # per run, for critic_loss.png: seed 3's largest loss by 100k is 90, its return 103
+    run = pools[ENV]["uniform: base"][2]
+    assert (anchor.critic_loss_by(run, 100_000), anchor.return_at(run, 100_000)) == (90.0, 103.0)
+    assert np.isnan(anchor.return_at(run, 102_500))
 
 
 def test_cli_base_must_be_one_of_the_folders(tmp_path):
@@ -237,13 +241,16 @@ def test_cli_base_must_be_one_of_the_folders(tmp_path):
     assert done.returncode == 0, done.stderr
     text = (tmp_path / "out" / "anchor.md").read_text()
     assert "| 100,000 | uniform: base | 10 |" in text and "200,000" not in text
+    assert (tmp_path / "out" / "critic_loss.png").stat().st_size > 0
 
 
 def test_a_run_without_critic_losses_gets_n_a(tmp_path):
     path = write_run(tmp_path / "field", 1, np.arange(5000, 100_001, 5000), np.ones(20), 100_000)
     with open(os.path.join(path, "progress.csv"), "w") as f:
         f.write("global_step,sps\n1000,100.0\n")
-    pools, refused = anchor.pool_by_setting([str(tmp_path / "field")], str(tmp_path / "field"), None)
+    pools, refused = anchor.pool_by_setting(
+        [str(tmp_path / "field")], str(tmp_path / "field"), None
+    )
     assert not refused and np.isnan(anchor.largest_critic_loss(pools[ENV]["uniform: base"], 50_000))
     lines = anchor.base_tables(pools, [50_000], reps=20, seed=0)
     assert [line for line in lines if line.startswith("| 50,000 |")][0].endswith("| n/a | n/a |")
