@@ -229,6 +229,9 @@ def test_base_pools_each_setting_apart_and_compares_it_with_the_base(tmp_path):
     run = pools[ENV]["uniform: base"][2]
     assert (anchor.critic_loss_by(run, 100_000), anchor.return_at(run, 100_000)) == (90.0, 103.0)
     assert np.isnan(anchor.return_at(run, 102_500))
+    # an episode that ended at the step counts; none before the first one
+    assert anchor.critic_loss_by(run, 50_000) == 1.0
+    assert np.isnan(anchor.critic_loss_by(run, 49_999))
 
 
 def test_cli_base_must_be_one_of_the_folders(tmp_path):
