@@ -9,7 +9,10 @@ Writes into --out:
   chance that one of our runs scores higher than one of theirs, with its CI; then that
   probability averaged over the tasks;
 - anchor.png: per task, both evaluation curves against environment steps (IQM across seeds,
-  shaded: 95% bootstrap CI).
+  shaded: 95% bootstrap CI);
+- critic_loss.png: per task, one point per run, its evaluation return at the last of --steps
+  against the largest mean critic loss of an episode by then (log scale): a run whose critic
+  diverged lies far to the right.
 
 The anchor's curves, where they come from and how its setup differs from ours are in
 plots/anchor/ (README.md there). Its `env_step` leaves out the 25,000 uniformly random steps
@@ -25,8 +28,7 @@ included) are used up to the step each has reached, and every number says how ma
 With --base FOLDER, every setting is its own pool (the runs of one script with the same flags),
 named by the flags where it differs from the runs below FOLDER, and anchor.md gains a table per
 task of each setting against that base: P(setting > base), and the largest mean critic loss of an
-episode so far (a critic that diverges shows there first); critic_loss.png shows, per run, its
-return at the last of --steps against that loss. This is how the study of what
+episode so far (a critic that diverges shows there first). This is how the study of what
 separates the field runs from Tianshou's is read, one change at a time:
 
     python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
@@ -416,15 +418,22 @@ def critic_figure(pools, path, step):
     fig, axes = plt.subplots(1, len(pools), figsize=(5 * len(pools), 5), squeeze=False)
     handles = {}
     for ax, (env_id, by_label) in zip(axes.flat, pools.items()):
+        drawn = 0
         for label, runs in by_label.items():
             points = np.array([(critic_loss_by(run, step), return_at(run, step)) for run in runs])
             points = points[np.isfinite(points).all(axis=1)]
             if len(points):
                 line_color = figures.color(label, labels)
                 handles[label] = ax.scatter(*points.T, color=line_color, s=24, label=label)
-        ax.set(title=env_id, xscale="log", ylabel=f"evaluation return at {step:,} steps")
+                drawn += len(points)
+        if not drawn:
+            message = f"no run has both an evaluation\nand a critic loss by {step:,} steps"
+            ax.text(0.5, 0.5, message, ha="center", va="center", transform=ax.transAxes)
+        ax.set(title=env_id, xscale="log" if drawn else "linear")
+        ax.set_ylabel(f"evaluation return at {step:,} steps")
         ax.set_xlabel(f"largest mean critic loss of an episode by {step:,} steps")
-    fig.legend(handles.values(), handles.keys(), loc="lower center", fontsize=7, ncol=2)
+    if handles:
+        fig.legend(handles.values(), handles.keys(), loc="lower center", fontsize=7, ncol=2)
     fig.suptitle("Each run's return against its critic's largest loss")
     legend_rows = (len(handles) + 1) // 2
     fig.tight_layout(rect=(0, 0.04 + 0.032 * legend_rows, 1, 1))  # room for the legend below
@@ -436,7 +445,9 @@ def parse_args(argv):
     """The command line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument("--out", default="plots", help="folder for anchor.md and anchor.png")
+    parser.add_argument(
+        "--out", default="plots", help="folder for anchor.md, anchor.png and critic_loss.png"
+    )
     parser.add_argument(
         "--include-running",
         action="store_true",
@@ -460,7 +471,7 @@ def parse_args(argv):
 
 
 def main(argv=None):
-    """Read the anchor and our runs, write anchor.md and anchor.png."""
+    """Read the anchor and our runs, write anchor.md, anchor.png and critic_loss.png."""
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
     missing = [folder for folder in args.folders if not os.path.isdir(folder)]
@@ -510,10 +521,9 @@ def main(argv=None):
     curves = os.path.join(args.out, "anchor.png")
     figure(pools, anchors, curves, args.reps, args.seed, max(args.steps) if args.base else None)
     print(f"wrote {curves}")
-    if args.base:
-        losses = os.path.join(args.out, "critic_loss.png")
-        critic_figure(pools, losses, max(args.steps))
-        print(f"wrote {losses}")
+    losses = os.path.join(args.out, "critic_loss.png")
+    critic_figure(pools, losses, max(args.steps))
+    print(f"wrote {losses}")
 
 
 if __name__ == "__main__":

@@ -166,7 +166,8 @@ def test_cli_writes_the_table_and_the_figure(tmp_path):
     done = run_cli(tmp_path / "runs", "--out", tmp_path / "out", "--reps", 50)
     assert done.returncode == 0, done.stderr
     table, figure = tmp_path / "out" / "anchor.md", tmp_path / "out" / "anchor.png"
-    assert done.stdout.split() == ["wrote", str(table), "wrote", str(figure)]
+    losses = tmp_path / "out" / "critic_loss.png"
+    assert done.stdout.split() == ["wrote", str(table), "wrote", str(figure), "wrote", str(losses)]
     text = table.read_text()
     assert "| 100,000 | uniform | 10 |" in text
     assert "| 1.00 [1.00, 1.00] |" in text
