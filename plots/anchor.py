@@ -287,7 +287,7 @@ def base_tables(pools, steps, reps, seed):
                 p = "n/a"
                 if len(base_scores) and runs is not base:
                     p = cell(interval([[scores], [base_scores]], reps, seed,
-                                        average_probability_of_improvement), 2)  # fmt: skip
+                                      average_probability_of_improvement), 2)  # fmt: skip
                 lines.append(
                     f"| {step:,} | {label} | {len(scores)} | "
                     f"{cell(interval([[scores]], reps, seed), 1)} | {p} "
