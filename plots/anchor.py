@@ -418,14 +418,14 @@ def critic_figure(pools, path, step):
     fig, axes = plt.subplots(1, len(pools), figsize=(5 * len(pools), 5), squeeze=False)
     handles = {}
     for ax, (env_id, by_label) in zip(axes.flat, pools.items()):
-        drawn = 0
+        drawn = False
         for label, runs in by_label.items():
             points = np.array([(critic_loss_by(run, step), return_at(run, step)) for run in runs])
             points = points[np.isfinite(points).all(axis=1)]
             if len(points):
                 line_color = figures.color(label, labels)
                 handles[label] = ax.scatter(*points.T, color=line_color, s=24, label=label)
-                drawn += len(points)
+                drawn = True
         if not drawn:
             message = f"no run has both an evaluation\nand a critic loss by {step:,} steps"
             ax.text(0.5, 0.5, message, ha="center", va="center", transform=ax.transAxes)
