@@ -27,7 +27,7 @@ included) are used up to the step each has reached, and every number says how ma
 
 With --base FOLDER, every setting is its own pool (the runs of one script with the same flags),
 named by the flags where it differs from the runs below FOLDER, and anchor.md gains a table per
-task of each setting against that base: P(setting > base), and the largest mean critic loss of an
+task of each setting against that base (its own script's runs there): P(setting > base), and the largest mean critic loss of an
 episode so far (a critic that diverges shows there first). This is how the study of what
 separates the field runs from Tianshou's is read, one change at a time:
 
@@ -145,6 +145,11 @@ def variant_pools(pools):
     }
 
 
+def base_label(label):
+    """The label of the base of a setting's variant: labels read "variant: how it differs"."""
+    return f"{label.split(': ', 1)[0]}: base"
+
+
 def setting_label(run, base):
     """The run's variant and the flags where it differs from the base run, as options; the
     length of its runs where that differs (runs are compared at equal steps)."""
@@ -184,7 +189,7 @@ def pool_by_setting(folders, base_folder, equivalences, judge=refusal):
         pools[env_id][setting_label(kept[0], base)] = kept
     for env_id, by_label in pools.items():  # the base first
         pools[env_id] = dict(
-            sorted(by_label.items(), key=lambda item: not item[0].endswith(": base"))
+            sorted(by_label.items(), key=lambda item: item[0] != base_label(item[0]))
         )
     return dict(pools), refused + setting_refusals
 
@@ -267,11 +272,10 @@ def base_tables(pools, steps, reps, seed):
         "## Each setting against the base",
         "",
         "P(setting > base): the chance that a run of the setting scores higher than a run of the "
-        "base at that step, ties counting one half. Largest critic loss: the largest mean critic "
+        "base of its own variant at that step, ties counting one half. Largest critic loss: the largest mean critic "
         "loss of an episode that ended by that step, the median over the runs.",
     ]
     for env_id, by_label in pools.items():
-        base = next((runs for label, runs in by_label.items() if label.endswith(": base")), None)
         lines += ["", f"### {env_id}", ""]
         lines += [
             "| steps | setting | runs | IQM [95% CI] | P(setting > base) [95% CI] "
@@ -279,8 +283,9 @@ def base_tables(pools, steps, reps, seed):
             "|---|---|---|---|---|---|",
         ]
         for step in steps:
-            base_scores = returns_at(base, step) if base else np.array([])
-            for label, runs in by_label.items():
+            for label, runs in by_label.items():  # each setting against its own variant's base
+                base = by_label.get(base_label(label))
+                base_scores = returns_at(base, step) if base else np.array([])
                 scores = returns_at(runs, step)
                 if len(scores) == 0:
                     continue

@@ -235,6 +235,26 @@ def test_base_pools_each_setting_apart_and_compares_it_with_the_base(tmp_path):
     assert np.isnan(anchor.critic_loss_by(run, 49_999))
 
 
+def test_each_variant_is_compared_with_its_own_base(tmp_path):
+    base, changed = tmp_path / "field", tmp_path / "cause"
+    steps = np.arange(5000, 100_001, 5000)
+    for seed in range(1, 4):
+        write_run(base, seed, steps, np.full(len(steps), 100.0 + seed), 100_000)
+        write_run(base, seed, steps, np.full(len(steps), 900.0 + seed), 100_000,
+                  script="ddpg_per_rank")  # fmt: skip
+        for script in ("ddpg_uniform", "ddpg_per_rank"):  # between the two bases
+            write_run(changed, seed, steps, np.full(len(steps), 500.0 + seed), 100_000,
+                      script=script, flags={"tau": 0.1})  # fmt: skip
+    pools, refused = anchor.pool_by_setting([str(base), str(changed)], str(base), None)
+    assert not refused
+    assert set(list(pools[ENV])[:2]) == {"uniform: base", "PER, rank-based: base"}  # bases first
+    lines = anchor.base_tables(pools, [100_000], reps=100, seed=0)
+    rows = {line.split(" | ")[1]: line for line in lines if line.startswith("| 100,000 |")}
+    assert "| 1.00 [1.00, 1.00] |" in rows["uniform: --tau 0.1"]
+    assert "| 0.00 [0.00, 0.00] |" in rows["PER, rank-based: --tau 0.1"]
+    assert "| n/a |" in rows["PER, rank-based: base"]
+
+
 def test_cli_base_must_be_one_of_the_folders(tmp_path):
     runs_from_anchor(tmp_path / "runs", 0.0, last=150_000, total=150_000)
     done = run_cli(tmp_path / "runs", "--base", tmp_path / "other", "--out", tmp_path / "out")
