@@ -25,8 +25,8 @@ the run folder into DIR, with the log inside. So DIR holds finished runs only. A
 start while a file its runs import has uncommitted changes, unless --allow-dirty is given, and a
 run made with such changes counts as done only for a sweep with --allow-dirty. A sweep started
 again skips the runs it finds done in DIR and starts every other run from scratch, after
-removing what earlier attempts at it left in DIR and in DIR/_running/; a run another sweep holds
-is skipped. A failed run is reported at once and the sweep goes on; the exit code is 1 if any
+removing what earlier attempts at it left in DIR and in DIR/_running/; a run another sweep holds,
+or has finished since this one listed its runs, is skipped. A failed run is reported at once and the sweep goes on; the exit code is 1 if any
 run failed or could not be committed, 2 on bad input. With --hours H, a run starts only if the
 speed of the finished runs in DIR says it will end within H hours: a run cut short starts again
 from scratch, so its time would be lost.
@@ -627,7 +627,8 @@ def commit_run(folder):
 
 
 class Held(Exception):
-    """Another process holds the run's lock: the message says who."""
+    """Another process holds the run's lock, or finished the run after this sweep listed it:
+    the message says which."""
 
 
 def lock_path(out, run):
@@ -717,6 +718,10 @@ def start(run, out, allow_dirty=False):
         raise Refused(f"not started: uncommitted changes in {', '.join(provenance['dirty'])}")
     lock = take_lock(out, run)
     try:
+        # Sweeps side by side list their runs once, at the start: another may have finished
+        # this one since, and released its lock.
+        if done := done_folder(out, run, allow_dirty):
+            raise Held(f"finished meanwhile by another sweep: {done}")
         for folder in attempts(out, run):
             if not counts_as_done(folder, allow_dirty):
                 shutil.rmtree(folder)
@@ -961,7 +966,7 @@ def sweep(runs, args):
     uncommitted += [(r.folder, r.commit_error) for r in results if r.commit_error]
     ran = len(results) - len(failed) - len(skipped)
     print(f"{ran} runs finished, {len(failed)} failed"
-          + (f", {len(skipped)} skipped (held by another sweep)" if skipped else ""))  # fmt: skip
+          + (f", {len(skipped)} skipped (another sweep's)" if skipped else ""))  # fmt: skip
     if later:
         tasks = Counter(run.env_id for run in later)
         counts = ", ".join(f"{env_id} {n}" for env_id, n in tasks.items())

@@ -631,8 +631,23 @@ def test_a_held_run_is_skipped_and_its_files_left_alone(sweeps, sleeper):
     proc = run_sweep(repo, out, *GRID, "--seeds", "7", "--", *TINY)
     assert proc.returncode == 0, proc.stderr
     assert f"skipped Pendulum-v1__ddpg_uniform__7: {socket_name()} pid {sleeper.pid} holds {lock}" in proc.stderr  # fmt: skip
-    assert "0 runs finished, 0 failed, 1 skipped (held by another sweep)" in proc.stdout
+    assert "0 runs finished, 0 failed, 1 skipped (another sweep's)" in proc.stdout
     assert (staging / "Pendulum-v1__ddpg_uniform__7__1").is_dir() and lock.exists()
+
+
+def test_a_run_finished_by_another_sweep_after_this_one_listed_it_is_skipped(sweeps, tmp_path):
+    """Two sweeps share a folder and list its runs at their start. When one finishes a run and
+    releases its lock, the other, reaching that run later, must not run it again."""
+    (source,) = run_folders(sweeps["repo"] / "sweep" / "runs")
+    out = tmp_path / "out"
+    runs = [sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, tuple(TINY))]  # listed: not done
+    shutil.copytree(source, out / source.name)  # then the other sweep finished it
+    results = []
+    later = sweep.run_local(runs, out, 1, False, results.append)
+    assert later == [] and len(results) == 1
+    assert results[0].skipped == f"finished meanwhile by another sweep: {out / source.name}"
+    assert run_folders(out) == [out / source.name] and sweep.finished(out / source.name)
+    assert not list((out / sweep.RUNNING).glob("*")), "no lock and no staging left behind"
 
 
 def socket_name():
