@@ -982,11 +982,19 @@ def sweep(runs, args):
     return 1 if failed or uncommitted else 0
 
 
+def print_commands(runs, args):
+    """One command line per run on stdout; a reader that stops early (`| head`) is no error."""
+    try:
+        print("\n".join(one_run_command(run, args) for run in runs), flush=True)
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing left to flush
+    return 0
+
+
 def main(argv=None):
     args, runs = parse_args(sys.argv[1:] if argv is None else argv)
     if args.print_commands:
-        print("\n".join(one_run_command(run, args) for run in runs))
-        return 0
+        return print_commands(runs, args)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # `kill` stops the runs too
     try:
         code = sweep(runs, args)

@@ -221,6 +221,17 @@ def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch
 # ---------------------------------------------------------- commands and bad input
 
 
+def test_print_commands_into_a_closed_pipe_is_no_error(tmp_path):
+    # 2,000 lines, more than a pipe holds: the runner is still writing when the reader stops
+    command = [sys.executable, str(REPO / "sweep" / "sweep.py"), *GRID, "--seeds", "1-2000",
+               "--out", str(tmp_path / "out"), "--print-commands"]  # fmt: skip
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
+    first = proc.stdout.readline()
+    proc.stdout.close()  # as `| head -1` does
+    assert proc.wait(timeout=120) == 0 and first.startswith(sys.executable.encode())
+    assert proc.stderr.read() == b""
+
+
 def test_print_commands(tmp_path):
     out = tmp_path / "out"
     proc = run_sweep(REPO, out, "--preset", "paper", "--commit", "--print-commands")
