@@ -27,9 +27,9 @@ included) are used up to the step each has reached, and every number says how ma
 
 With --base FOLDER, every setting is its own pool (the runs of one script with the same flags),
 named by the flags where it differs from the runs below FOLDER, and anchor.md gains a table per
-task of each setting against that base (its own script's runs there): P(setting > base), and the largest mean critic loss of an
-episode so far (a critic that diverges shows there first). This is how the study of what
-separates the field runs from Tianshou's is read, one change at a time:
+task of each setting against that base (its own script's runs there): P(setting > base), and the
+largest mean critic loss of an episode so far (a critic that diverges shows there first). This is
+how the study of what separates the field runs from Tianshou's is read, one change at a time:
 
     python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
 
@@ -272,8 +272,8 @@ def base_tables(pools, steps, reps, seed):
         "## Each setting against the base",
         "",
         "P(setting > base): the chance that a run of the setting scores higher than a run of the "
-        "base of its own variant at that step, ties counting one half. Largest critic loss: the largest mean critic "
-        "loss of an episode that ended by that step, the median over the runs.",
+        "base of its own variant at that step, ties counting one half. Largest critic loss: the "
+        "largest mean critic loss of an episode that ended by that step, the median over the runs.",
     ]
     for env_id, by_label in pools.items():
         lines += ["", f"### {env_id}", ""]
@@ -283,14 +283,15 @@ def base_tables(pools, steps, reps, seed):
             "|---|---|---|---|---|---|",
         ]
         for step in steps:
+            bases = {label: returns_at(runs, step) for label, runs in by_label.items()
+                     if label == base_label(label)}  # fmt: skip
             for label, runs in by_label.items():  # each setting against its own variant's base
-                base = by_label.get(base_label(label))
-                base_scores = returns_at(base, step) if base else np.array([])
+                base_scores = bases.get(base_label(label), np.array([]))
                 scores = returns_at(runs, step)
                 if len(scores) == 0:
                     continue
                 p = "n/a"
-                if len(base_scores) and runs is not base:
+                if len(base_scores) and label != base_label(label):
                     p = cell(interval([[scores], [base_scores]], reps, seed,
                                       average_probability_of_improvement), 2)  # fmt: skip
                 lines.append(

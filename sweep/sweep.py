@@ -26,10 +26,10 @@ start while a file its runs import has uncommitted changes, unless --allow-dirty
 run made with such changes counts as done only for a sweep with --allow-dirty. A sweep started
 again skips the runs it finds done in DIR and starts every other run from scratch, after
 removing what earlier attempts at it left in DIR and in DIR/_running/; a run another sweep holds,
-or has finished since this one listed its runs, is skipped. A failed run is reported at once and the sweep goes on; the exit code is 1 if any
-run failed or could not be committed, 2 on bad input. With --hours H, a run starts only if the
-speed of the finished runs in DIR says it will end within H hours: a run cut short starts again
-from scratch, so its time would be lost.
+or has finished since this one listed its runs, is skipped. A failed run is reported at once and
+the sweep goes on; the exit code is 1 if any run failed or could not be committed, 2 on bad input.
+With --hours H, a run starts only if the speed of the finished runs in DIR says it will end within
+H hours: a run cut short starts again from scratch, so its time would be lost.
 """
 
 import argparse
