@@ -172,11 +172,13 @@ class Study:
     """The configurations that enter the numbers, {task: {script: {setting: Configuration}}}
     (tasks sorted, scripts in VARIANTS order, the default first), and what was left out:
     `left_out` (task, script, setting or None, runs, why) per configuration, `refused` (path,
-    reason) per run."""
+    reason) per run, and `default_only` {task: runs} for the tasks where no setting was changed:
+    their numbers are the reproduction's, so they stay out of the tables and the figure."""
 
     tasks: dict
     left_out: list
     refused: list
+    default_only: dict = dataclasses.field(default_factory=dict)
 
 
 def label(script):
@@ -214,7 +216,13 @@ def build_study(runs):
                 left_out += [(task, script, c.setting, c.runs, why) for c in settings]
                 continue
             tasks[task][script] = {c.setting: c for c in settings}
-    return Study({t: s for t, s in tasks.items() if s}, left_out, refused)
+    changed = {t: s for t, s in tasks.items() if any(len(c) > 1 for c in s.values())}
+    default_only = {
+        task: [run for c in by_script.values() for run in c[DEFAULT].runs]
+        for task, by_script in tasks.items()
+        if by_script and task not in changed
+    }
+    return Study(changed, left_out, refused, default_only)
 
 
 # ---------------------------------------------------------------- the numbers
@@ -568,6 +576,10 @@ def runs_section(study, not_used):
             seeds = ", ".join(str(run.seed) for run in runs)
             where = f"{task_name(task)}, {label(script)}" + (f", `{setting}`" if setting else "")
             lines.append(f"- {where} (seeds {seeds}): {why}.")
+    if study.default_only:
+        lines += ["", "Tasks with their default point only (no setting changed), not used:", ""]
+        for task, runs in study.default_only.items():
+            lines.append(f"- {task_name(task)}: {len(runs)} runs.")
     if study.refused:
         lines += ["", "Runs refused:", ""]
         lines += [f"- `{os.path.basename(path)}`: {reason}" for path, reason in study.refused]
@@ -641,7 +653,8 @@ def figure(study, path, reps, seed):
     side by side (IQM, bars: 95% bootstrap CI), each variant's default level dotted."""
     tasks = study.tasks
     width = max(len(setting_order(by_script)) for by_script in tasks.values())
-    fig, axes = plt.subplots(len(tasks), 1, figsize=(max(7, 1.8 * width), 3.4 * len(tasks) + 0.6))
+    size = (max(7, 1.8 * width), 3.4 * len(tasks) + 0.6)
+    fig, axes = plt.subplots(len(tasks), 1, figsize=size, layout="constrained")
     for ax, (task, by_script) in zip(np.atleast_1d(axes), tasks.items()):
         settings = setting_order(by_script)
         found = levels(by_script, reps, seed)
@@ -662,7 +675,6 @@ def figure(study, path, reps, seed):
         "Final return at the defaults and with one setting changed\n"
         "IQM across seeds, bars: 95% bootstrap CI; dotted: each variant's default"
     )
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -755,6 +767,8 @@ def main(argv=None):
     for task, script, setting, _, why in study.left_out:
         where = f"{task_name(task)}, {label(script)}" + (f", {setting}" if setting else "")
         print(f"leave out {where}: {why}", file=sys.stderr)
+    if not study.tasks and study.default_only:
+        fail("no setting changed from a default point: every run is at the scripts' defaults")
     if not study.tasks:
         fail("no configuration is the default point of its task (reasons above)")
     for line in code_warnings(study.tasks):

@@ -211,8 +211,10 @@ def test_the_reached_column_counts_runs_at_the_threshold_by_the_end(tmp_path, ca
     root = tmp_path / "runs"
     write_run(root, UNIFORM, 1, [0, 9000, 100, 100, 100])  # reached it, then fell
     write_run(root, UNIFORM, 2, 8999.0)
+    write_run(root, UNIFORM, 1, [0, 0, 0, 0, 9000], critic_l2=0.0)  # at the last evaluation
     markdown, _ = run_main([root], tmp_path / "out", capsys=capsys)
     assert table_row(markdown, f"### {IDP}", "default")[-1] == "1/2"
+    assert table_row(markdown, f"### {IDP}", L2)[-1] == "1/1"
 
 
 def d_result(folders, per, metric="final", tasks=None):
@@ -349,9 +351,15 @@ def test_stage_2_default_points_from_the_reproduction_and_one_setting(tmp_path, 
     assert row[1:] == ["PER, proportional"] + ["1.00 [1.00, 1.00]"] * 2
     # Its scale, the IQM of the default runs, is -500: HalfCheetah-v5 stays out of D.
     assert "`--critic-l2 0`: the task's scale, -500 [-500, -500], is not above 0." in markdown
-    assert f"### {IDP}, 5,000 steps" in markdown
+    # InvertedDoublePendulum-v5 has its default point only: named among the runs, in no table.
+    assert f"### {IDP}" not in markdown
+    tail = "Tasks with their default point only (no setting changed), not used:\n\n"
+    assert f"{tail}- {IDP}, 5,000 steps: 9 runs.\n" in markdown
     only, _ = run_main([runs, no_l2], tmp_path / "only", "--env-ids", CHEETAH, capsys=capsys)
-    assert f"### {IDP}" not in only and f"### {CHEETAH}" in only
+    assert f"{IDP}" not in only and f"### {CHEETAH}" in only
+    study = study_of([str(runs), str(no_l2)])
+    assert list(study.tasks) == [(CHEETAH, 300_000)]
+    assert [run.seed for run in study.default_only[IDP, 5000]] == [1, 2, 3] * 3
 
 
 def test_the_command_writes_the_table_and_the_figure_and_repeats_itself(study_runs, tmp_path):
@@ -384,6 +392,7 @@ def test_the_command_writes_the_table_and_the_figure_and_repeats_itself(study_ru
         (["RUNS", "--env-ids", "Walker2d-v5"], "--env-ids Walker2d-v5: no usable runs"),
         (["RUNS", "--reps", "0"], "--reps must be at least 1"),
         (["RUNS", "--out", "FILE"], "is a file, not a folder"),
+        (["RUNS"], "no setting changed from a default point: every run is at the scripts'"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, flags, message):
