@@ -178,7 +178,7 @@ class Study:
     tasks: dict
     left_out: list
     refused: list
-    default_only: dict = dataclasses.field(default_factory=dict)
+    default_only: dict
 
 
 def label(script):
