@@ -120,6 +120,9 @@ SENSITIVITY = [
     ["--tau", "0.001"],
     ["--batch-size", "64"],
 ]
+# The one setting where rank-based PER beat uniform on both tasks of the sensitivity study, on
+# seeds 1-5: the replication preset tests it on seeds that played no part in finding it.
+LEAD = SENSITIVITY[1]
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,13 @@ PRESETS = {
           for setting in SENSITIVITY
           for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
                                         (["Hopper-v5"], 100_000, "5000")]],
+    ]),
+    "replication": Preset("rank-based PER against uniform at --critic-lr 1e-4, the sensitivity "
+                          "study's one lead, on new seeds (6-10): 20 runs", "sweep/replication", [
+        (["ddpg_uniform", "ddpg_per_rank"], env_ids, range(6, 11), steps,
+         LEAD + ["--eval-every", every])
+        for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
+                                      (["Hopper-v5"], 100_000, "5000")]
     ]),
 }  # fmt: skip
 

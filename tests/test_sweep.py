@@ -506,7 +506,8 @@ def test_flags_each_script_takes_pass(tmp_path):
 
 
 def test_presets():
-    sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 33, "no-l2": 15, "sensitivity": 165}
+    sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 33, "no-l2": 15, "sensitivity": 165,
+             "replication": 20}
     assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
     for name in sweep.PRESETS:
         runs = sweep.preset_runs(name)
@@ -524,6 +525,16 @@ def test_presets():
     )
     assert settings[()] == 15  # Hopper's default point at 100,000 steps
     assert len(settings) == 6 and set(settings.values()) == {15, 30}
+    # the replication: stage 3's runs of uniform and rank-based PER at --critic-lr 1e-4, each
+    # on the seed five above
+    lead = {
+        (run.script, run.env_id, run.seed + 5, run.total_timesteps, run.extra)
+        for run in sweep.preset_runs("sensitivity", ["ddpg_uniform", "ddpg_per_rank"])
+        if "--critic-lr" in run.extra
+    }
+    replication = sweep.preset_runs("replication")
+    assert {(r.script, r.env_id, r.seed, r.total_timesteps, r.extra) for r in replication} == lead
+    assert replication[0].env_id == "InvertedDoublePendulum-v5"  # the short task first
     # the cause study: the field settings with one change each, seed 1 of every change first
     cause = sweep.preset_runs("cause")
     changes = [
