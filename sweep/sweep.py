@@ -520,14 +520,17 @@ def last_sps(folder):
 
 
 def add_speed(speeds, folder):
-    """Add a finished run's steps per second to speeds ({env id: [sps, ...]})."""
+    """Add a finished run's steps per second to speeds ({(env id, CPU model): [sps, ...]})."""
     config = read_config(folder)
     if config and "provenance" in config and finished(folder) and (sps := last_sps(folder)):
-        speeds.setdefault(config.get("env_id"), []).append(sps)
+        provenance = config["provenance"]
+        cpu = provenance.get("cpu") if isinstance(provenance, dict) else None
+        speeds.setdefault((config.get("env_id"), cpu), []).append(sps)
 
 
 def finished_speeds(out):
-    """{env id: the steps per second of its finished runs in out}: read once per sweep."""
+    """{(env id, CPU model): the steps per second of such finished runs in out}: read once per
+    sweep."""
     speeds = {}
     for folder in sorted(out.iterdir()) if out.is_dir() else []:
         add_speed(speeds, folder)
@@ -536,9 +539,20 @@ def finished_speeds(out):
 
 def expected_seconds(run, speeds):
     """How long the run will take, at the speed of the slowest finished run of the same env id
-    (of any env id if there is none); None with no finished run to go by."""
-    pool = speeds.get(run.env_id) or [sps for env in speeds.values() for sps in env]
-    return run.total_timesteps / min(pool) if pool else None
+    on this machine's CPU model; with none, of any env id on this CPU (one CPU can be slower
+    than another by more than one task is slower than another), then of the same env id on any
+    CPU, then of any run; None with no finished run to go by."""
+    here = cpu_model()
+    for same_env, same_cpu in [(True, True), (False, True), (True, False), (False, False)]:
+        pool = [
+            sps
+            for (env_id, cpu), values in speeds.items()
+            if (env_id == run.env_id or not same_env) and (cpu == here or not same_cpu)
+            for sps in values
+        ]
+        if pool:
+            return run.total_timesteps / min(pool)
+    return None
 
 
 # ------------------------------------------------------------------------------ git
@@ -590,13 +604,16 @@ def machine():
             versions[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             versions[name] = None
-    cpu = platform.processor() or platform.machine()
+    return {"versions": versions, "cpu": cpu_model()}
+
+
+def cpu_model():
+    """This machine's CPU model, as /proc/cpuinfo names it where there is one."""
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
-        cpu = next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
+        return next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
     except (OSError, StopIteration):
-        pass
-    return {"versions": versions, "cpu": cpu}
+        return platform.processor() or platform.machine()
 
 
 def script_version(script):

@@ -157,12 +157,12 @@ def test_same_run_boolean_flags():
     assert sweep.same_run(fake_config(off.args), off)
 
 
-def finished_run(out, name, env_id, sps, total=200, provenance=True, last=None):
+def finished_run(out, name, env_id, sps, total=200, provenance=True, last=None, cpu=None):
     """A run folder in out whose progress.csv ends at the given steps per second."""
     folder = out / name
     folder.mkdir(parents=True)
     config = {"env_id": env_id, "total_timesteps": total}
-    config |= {"provenance": {}} if provenance else {}
+    config |= {"provenance": {} if cpu is None else {"cpu": cpu}} if provenance else {}
     (folder / "config.json").write_text(json.dumps(config))
     (folder / "eval.csv").write_text(f"global_step\n{total if last is None else last}\n")
     (folder / "progress.csv").write_text(f"global_step,sps\n10,{sps * 3}\n{total - 5},{sps}\n")
@@ -187,6 +187,19 @@ def test_expected_seconds_from_the_slowest_finished_run_of_the_task(tmp_path):
     )  # 3000 steps at Hopper's slowest, 50
     pendulum = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 500, ())
     assert sweep.expected_seconds(pendulum, sweep.finished_speeds(out)) == 50
+
+
+def test_expected_seconds_prefers_the_runs_on_this_cpu(monkeypatch, tmp_path):
+    monkeypatch.setattr(sweep, "cpu_model", lambda: "This CPU")
+    hopper = sweep.Run("ddpg_uniform", "Hopper-v5", 1, 3000, ())
+    finished_run(tmp_path, "a", "Hopper-v5", sps=100, cpu="Faster CPU")
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(tmp_path)) == 30
+    finished_run(tmp_path, "b", "Pendulum-v1", sps=60, cpu="This CPU")
+    finished_run(tmp_path, "c", "Pendulum-v1", sps=20, cpu="Faster CPU")
+    # no Hopper run here: this CPU's slowest of any task, not another CPU's Hopper speed
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(tmp_path)) == 50
+    finished_run(tmp_path, "d", "Hopper-v5", sps=75, cpu="This CPU")
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(tmp_path)) == 40
 
 
 def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch, tmp_path):
