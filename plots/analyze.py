@@ -93,6 +93,9 @@ DIAGNOSTICS = [
 # progress.csv columns read at the end of training: the running maximum priority, the one each
 # new transition enters with (an |TD error|; |TD error| + eps for proportional).
 END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
+# progress.csv columns read as their largest magnitude over the run: (column, heading). The
+# critic's mean Q on the replayed batches; one that diverges grows far past any return here.
+PEAK_DIAGNOSTICS = [("q_value", "largest \\|Q\\|")]
 
 
 def fail(message):
@@ -162,6 +165,20 @@ def last_logged(run, column):
     return float(run.progress[column][-1]) if column in run.progress else np.nan
 
 
+def largest_magnitude(run, column):
+    """The largest |value| of a progress.csv column over the run, NaN where the run does not log
+    it."""
+    if column not in run.progress:
+        return np.nan
+    values = np.abs(run.progress[column])
+    return float(np.max(values[np.isfinite(values)])) if np.isfinite(values).any() else np.nan
+
+
+def peak_key(column):
+    """The run record's key of a PEAK_DIAGNOSTICS column."""
+    return f"largest {column}"
+
+
 def run_record(run, threshold):
     """Every per-run number of the tables."""
     record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
@@ -172,6 +189,8 @@ def run_record(run, threshold):
         record[column] = second_half_mean(run, column)
     for column, _ in END_DIAGNOSTICS:
         record[column] = last_logged(run, column)
+    for column, _ in PEAK_DIAGNOSTICS:
+        record[peak_key(column)] = largest_magnitude(run, column)
     return record
 
 
@@ -291,11 +310,12 @@ def improvement_table(records, reps, seed, min_seeds):
 
 def diagnostics_table(records, reps, seed):
     """What each variant replayed: the DIAGNOSTICS columns over the second half of training,
-    the END_DIAGNOSTICS at its end."""
+    the END_DIAGNOSTICS at its end, the PEAK_DIAGNOSTICS over the whole run."""
+    keyed = DIAGNOSTICS + END_DIAGNOSTICS + [(peak_key(c), h) for c, h in PEAK_DIAGNOSTICS]
     logged = [
-        (column, heading)
-        for column, heading in DIAGNOSTICS + END_DIAGNOSTICS
-        if any(np.isfinite(r[column]) for s in records.values() for rs in s.values() for r in rs)
+        (key, heading)
+        for key, heading in keyed
+        if any(np.isfinite(r[key]) for s in records.values() for rs in s.values() for r in rs)
     ]
     if not logged:
         return "No run logs the replay diagnostics (runs of older scripts): none to show."
@@ -307,9 +327,10 @@ def diagnostics_table(records, reps, seed):
         for script in records[env_id]:
             rows = records[env_id][script]
             cells = [env_id, VARIANTS.get(script, script)]
-            for column, _ in logged:
-                summary = summarize([r[column] for r in rows], reps, seed)
-                cells.append(cell(summary, digits=0 if column == "replay_age" else 3))
+            for key, _ in logged:
+                summary = summarize([r[key] for r in rows], reps, seed)
+                whole = key in ("replay_age", peak_key("q_value"))  # magnitudes in the hundreds
+                cells.append(cell(summary, digits=0 if whole else 3))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -509,6 +530,7 @@ def each_run_table(pools, records):
     task's threshold."""
     columns = ["task", "variant", "seed", "final return", "best evaluation", "AUC"]
     columns += ["drop below best", "first at threshold (step, episode)"]
+    columns += [heading for _, heading in PEAK_DIAGNOSTICS]
     lines = ["| " + " | ".join(columns) + " |", "|---|---|" + "---:|" * (len(columns) - 2)]
     for env_id in pools:
         for script, runs in pools[env_id].items():
@@ -521,7 +543,9 @@ def each_run_table(pools, records):
                     first = "never"
                 cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
                 cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
-                lines.append("| " + " | ".join(cells + [first]) + " |")
+                peaks = [record[peak_key(column)] for column, _ in PEAK_DIAGNOSTICS]
+                peaks = [f"{peak:,.0f}" if np.isfinite(peak) else "n/a" for peak in peaks]
+                lines.append("| " + " | ".join(cells + [first] + peaks) + " |")
     return "\n".join(lines)
 
 
@@ -620,12 +644,16 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "a batch's importance weights (the batch size when all weights are equal). Max "
             "priority: the largest replayed |TD error| of the run (proportional: plus eps), its "
             "running maximum at the end; every new transition enters with it (proportional: "
-            "raised to alpha).",
+            "raised to alpha). Largest |Q|: the largest magnitude, over the run's episodes, of "
+            "the critic's mean Q on the batches it replayed in the episode. No true value "
+            "exceeds the largest one-step reward over 1 - gamma (100 rewards at gamma 0.99); a "
+            "critic that diverges passes that by orders of magnitude.",
             diagnostics_table(records, reps, seed),
             "## Each run",
             "The numbers of each run that the IQMs above summarize, and its best evaluation (the "
             "largest mean over one evaluation's episodes). First at threshold: the step and the "
-            "training episode of its first evaluation at or above the task's threshold.",
+            "training episode of its first evaluation at or above the task's threshold. Largest "
+            "|Q|: as in the replay table above.",
             each_run_table(pools, records),
             "## Thresholds",
             threshold_table(),
