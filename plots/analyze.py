@@ -647,7 +647,7 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "raised to alpha). Largest |Q|: the largest magnitude, over the run's episodes, of "
             "the critic's mean Q on the batches it replayed in the episode. No true value "
             "exceeds the largest one-step reward over 1 - gamma (100 rewards at gamma 0.99); a "
-            "critic that diverges passes that by orders of magnitude.",
+            "critic whose values run away passes it by orders of magnitude.",
             diagnostics_table(records, reps, seed),
             "## Each run",
             "The numbers of each run that the IQMs above summarize, and its best evaluation (the "
