@@ -93,9 +93,6 @@ DIAGNOSTICS = [
 # progress.csv columns read at the end of training: the running maximum priority, the one each
 # new transition enters with (an |TD error|; |TD error| + eps for proportional).
 END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
-# progress.csv columns read as their largest magnitude over the run: (column, heading). The
-# critic's mean Q on the replayed batches; one that diverges grows far past any return here.
-PEAK_DIAGNOSTICS = [("q_value", "largest \\|Q\\|")]
 
 
 def fail(message):
@@ -165,18 +162,13 @@ def last_logged(run, column):
     return float(run.progress[column][-1]) if column in run.progress else np.nan
 
 
-def largest_magnitude(run, column):
-    """The largest |value| of a progress.csv column over the run, NaN where the run does not log
-    it."""
-    if column not in run.progress:
+def largest_q(run):
+    """The largest magnitude of progress.csv's q_value (each episode's mean Q on the replayed
+    batches) over the run, NaN where the run logs none."""
+    if "q_value" not in run.progress:
         return np.nan
-    values = np.abs(run.progress[column])
+    values = np.abs(run.progress["q_value"])
     return float(np.max(values[np.isfinite(values)])) if np.isfinite(values).any() else np.nan
-
-
-def peak_key(column):
-    """The run record's key of a PEAK_DIAGNOSTICS column."""
-    return f"largest {column}"
 
 
 def run_record(run, threshold):
@@ -189,8 +181,7 @@ def run_record(run, threshold):
         record[column] = second_half_mean(run, column)
     for column, _ in END_DIAGNOSTICS:
         record[column] = last_logged(run, column)
-    for column, _ in PEAK_DIAGNOSTICS:
-        record[peak_key(column)] = largest_magnitude(run, column)
+    record["largest_q"] = largest_q(run)
     return record
 
 
@@ -310,8 +301,8 @@ def improvement_table(records, reps, seed, min_seeds):
 
 def diagnostics_table(records, reps, seed):
     """What each variant replayed: the DIAGNOSTICS columns over the second half of training,
-    the END_DIAGNOSTICS at its end, the PEAK_DIAGNOSTICS over the whole run."""
-    keyed = DIAGNOSTICS + END_DIAGNOSTICS + [(peak_key(c), h) for c, h in PEAK_DIAGNOSTICS]
+    the END_DIAGNOSTICS at its end, the largest |Q| over the whole run."""
+    keyed = DIAGNOSTICS + END_DIAGNOSTICS + [("largest_q", "largest \\|Q\\|")]
     logged = [
         (key, heading)
         for key, heading in keyed
@@ -329,7 +320,7 @@ def diagnostics_table(records, reps, seed):
             cells = [env_id, VARIANTS.get(script, script)]
             for key, _ in logged:
                 summary = summarize([r[key] for r in rows], reps, seed)
-                whole = key in ("replay_age", peak_key("q_value"))  # magnitudes in the hundreds
+                whole = key in ("replay_age", "largest_q")  # magnitudes in the hundreds
                 cells.append(cell(summary, digits=0 if whole else 3))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -529,8 +520,7 @@ def each_run_table(pools, records):
     """One row per run: the per-run numbers behind the IQMs, and where it first reached the
     task's threshold."""
     columns = ["task", "variant", "seed", "final return", "best evaluation", "AUC"]
-    columns += ["drop below best", "first at threshold (step, episode)"]
-    columns += [heading for _, heading in PEAK_DIAGNOSTICS]
+    columns += ["drop below best", "first at threshold (step, episode)", "largest \\|Q\\|"]
     lines = ["| " + " | ".join(columns) + " |", "|---|---|" + "---:|" * (len(columns) - 2)]
     for env_id in pools:
         for script, runs in pools[env_id].items():
@@ -543,9 +533,9 @@ def each_run_table(pools, records):
                     first = "never"
                 cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
                 cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
-                peaks = [record[peak_key(column)] for column, _ in PEAK_DIAGNOSTICS]
-                peaks = [f"{peak:,.0f}" if np.isfinite(peak) else "n/a" for peak in peaks]
-                lines.append("| " + " | ".join(cells + [first] + peaks) + " |")
+                peak = record["largest_q"]
+                peak = f"{peak:,.0f}" if np.isfinite(peak) else "n/a"
+                lines.append("| " + " | ".join(cells + [first, peak]) + " |")
     return "\n".join(lines)
 
 

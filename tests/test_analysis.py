@@ -268,12 +268,12 @@ def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
     assert rank[3:] == ["1,000", "1,000", "1,000", "0", "1,000, 10", "1,000"]
 
 
-def test_largest_magnitude_skips_empty_cells_and_missing_columns():
+def test_largest_q_skips_empty_cells_and_runs_that_do_not_log_it():
     run = types.SimpleNamespace(progress={"q_value": np.array([np.nan, 3.0, -7.0, 5.0])})
-    assert analyze.largest_magnitude(run, "q_value") == 7.0
-    assert np.isnan(analyze.largest_magnitude(run, "replay_age"))  # not logged
+    assert analyze.largest_q(run) == 7.0
+    assert np.isnan(analyze.largest_q(types.SimpleNamespace(progress={})))  # not logged
     run.progress["q_value"] = np.array([np.nan, np.nan])  # logged, but no update yet
-    assert np.isnan(analyze.largest_magnitude(run, "q_value"))
+    assert np.isnan(analyze.largest_q(run))
 
 
 def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
