@@ -93,6 +93,8 @@ DIAGNOSTICS = [
 # progress.csv columns read at the end of training: the running maximum priority, the one each
 # new transition enters with (an |TD error|; |TD error| + eps for proportional).
 END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
+# Record keys of the largest magnitudes over the whole run, with their headings.
+RUN_MAXIMA = [("largest_q", "largest \\|Q\\|"), ("largest_loss", "largest critic loss")]
 
 
 def fail(message):
@@ -162,12 +164,12 @@ def last_logged(run, column):
     return float(run.progress[column][-1]) if column in run.progress else np.nan
 
 
-def largest_q(run):
-    """The largest magnitude of progress.csv's q_value (each episode's mean Q on the replayed
-    batches) over the run, NaN where the run logs none."""
-    if "q_value" not in run.progress:
+def largest(run, column):
+    """The largest magnitude of a progress.csv column over the run (one value per episode), NaN
+    where the run logs none."""
+    if column not in run.progress:
         return np.nan
-    values = np.abs(run.progress["q_value"])
+    values = np.abs(run.progress[column])
     return float(np.max(values[np.isfinite(values)])) if np.isfinite(values).any() else np.nan
 
 
@@ -181,7 +183,10 @@ def run_record(run, threshold):
         record[column] = second_half_mean(run, column)
     for column, _ in END_DIAGNOSTICS:
         record[column] = last_logged(run, column)
-    record["largest_q"] = largest_q(run)
+    record["largest_q"] = largest(run, "q_value")  # the episode's mean Q on the replayed batches
+    # The episode's mean critic loss; PER's weights are at most 1, so its loss is at most its
+    # unweighted squared TD error.
+    record["largest_loss"] = largest(run, "qf_loss")
     return record
 
 
@@ -301,8 +306,8 @@ def improvement_table(records, reps, seed, min_seeds):
 
 def diagnostics_table(records, reps, seed):
     """What each variant replayed: the DIAGNOSTICS columns over the second half of training,
-    the END_DIAGNOSTICS at its end, the largest |Q| over the whole run."""
-    keyed = DIAGNOSTICS + END_DIAGNOSTICS + [("largest_q", "largest \\|Q\\|")]
+    the END_DIAGNOSTICS at its end, the RUN_MAXIMA over the whole run."""
+    keyed = DIAGNOSTICS + END_DIAGNOSTICS + RUN_MAXIMA
     logged = [
         (key, heading)
         for key, heading in keyed
@@ -320,7 +325,7 @@ def diagnostics_table(records, reps, seed):
             cells = [env_id, VARIANTS.get(script, script)]
             for key, _ in logged:
                 summary = summarize([r[key] for r in rows], reps, seed)
-                whole = key in ("replay_age", "largest_q")  # magnitudes in the hundreds
+                whole = key in ("replay_age", "largest_q", "largest_loss")  # in the hundreds
                 cells.append(cell(summary, digits=0 if whole else 3))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -520,7 +525,8 @@ def each_run_table(pools, records):
     """One row per run: the per-run numbers behind the IQMs, and where it first reached the
     task's threshold."""
     columns = ["task", "variant", "seed", "final return", "best evaluation", "AUC"]
-    columns += ["drop below best", "first at threshold (step, episode)", "largest \\|Q\\|"]
+    columns += ["drop below best", "first at threshold (step, episode)"]
+    columns += [heading for _, heading in RUN_MAXIMA]
     lines = ["| " + " | ".join(columns) + " |", "|---|---|" + "---:|" * (len(columns) - 2)]
     for env_id in pools:
         for script, runs in pools[env_id].items():
@@ -533,9 +539,9 @@ def each_run_table(pools, records):
                     first = "never"
                 cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
                 cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
-                peak = record["largest_q"]
-                peak = f"{peak:,.0f}" if np.isfinite(peak) else "n/a"
-                lines.append("| " + " | ".join(cells + [first, peak]) + " |")
+                peaks = [record[key] for key, _ in RUN_MAXIMA]
+                peaks = [f"{peak:,.0f}" if np.isfinite(peak) else "n/a" for peak in peaks]
+                lines.append("| " + " | ".join(cells + [first] + peaks) + " |")
     return "\n".join(lines)
 
 
@@ -637,13 +643,16 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "raised to alpha). Largest |Q|: the largest magnitude, over the run's episodes, of "
             "the critic's mean Q on the batches it replayed in the episode. No true value "
             "exceeds the largest one-step reward over 1 - gamma (100 rewards at gamma 0.99); a "
-            "critic whose values run away passes it by orders of magnitude.",
+            "critic whose values run away passes it by orders of magnitude. Largest critic "
+            "loss: the same maximum of the episode's mean critic loss, the squared TD error "
+            "(PER: weighted by the importance weights, which are at most 1, so at most the "
+            "unweighted one); a critic can fail with bounded values, its loss growing instead.",
             diagnostics_table(records, reps, seed),
             "## Each run",
             "The numbers of each run that the IQMs above summarize, and its best evaluation (the "
             "largest mean over one evaluation's episodes). First at threshold: the step and the "
             "training episode of its first evaluation at or above the task's threshold. Largest "
-            "|Q|: as in the replay table above.",
+            "|Q| and largest critic loss: as in the replay table above.",
             each_run_table(pools, records),
             "## Thresholds",
             threshold_table(),

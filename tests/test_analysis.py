@@ -155,6 +155,9 @@ def make_run(
     # The critic's mean Q: 10 seed, but -1000 seed once mid-run (its largest |Q|).
     progress["q_value"] = [None] + [10.0 * seed] * (len(episodes) - 1)
     progress["q_value"][len(episodes) // 2] = -1000.0 * seed
+    # The critic loss: seed, but 50,000 seed once (its largest), at another episode than Q's.
+    progress["qf_loss"] = [None] + [1.0 * seed] * (len(episodes) - 1)
+    progress["qf_loss"][len(episodes) // 4] = 50_000.0 * seed
     if script != "ddpg_uniform":
         progress["ess"] = [None] + [20.0] * (len(episodes) - 1)
         # The running max priority, ending at 50 seed.
@@ -249,6 +252,7 @@ def test_results_table_on_known_runs(sweep):
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[4] == "n/a"
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[5] == "n/a"
     assert table_row(markdown, "## What each", f"{ENV} | uniform")[6] == "2,000 [1,000, 3,000]"
+    assert replayed[7] == "100,000 [50,000, 150,000]"  # largest critic loss: 50,000 seed
     assert "| InvertedPendulum-v5 | 900 |" in markdown
     assert f"| {ENV} | uniform | 1, 2, 3 | b1 | 3.00 |" in markdown  # an hour a run
     assert "9 runs, 9.00 core-hours in all" in markdown
@@ -259,21 +263,22 @@ def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
     markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
     section = markdown.split("## Each run", 1)[1].split("## Thresholds", 1)[0]
     assert sum(line.startswith(f"| {ENV} |") for line in section.splitlines()) == 9
-    # final, best, AUC, drop; the first evaluation at 900: step 2000, episode 20; largest |Q|
+    # final, best, AUC, drop; the first evaluation at 900: step 2000, episode 20; largest |Q|;
+    # largest critic loss
     proportional = table_row(markdown, "## Each run", f"{ENV} | PER, proportional | 2")
-    assert proportional[3:] == ["833", "1,000", "700", "100", "2,000, 20", "2,000"]
+    assert proportional[3:] == ["833", "1,000", "700", "100", "2,000, 20", "2,000", "100,000"]
     uniform = table_row(markdown, "## Each run", f"{ENV} | uniform | 3")
-    assert uniform[3:] == ["300", "300", "300", "0", "never", "3,000"]
+    assert uniform[3:] == ["300", "300", "300", "0", "never", "3,000", "150,000"]
     rank = table_row(markdown, "## Each run", f"{ENV} | PER, rank-based | 1")
-    assert rank[3:] == ["1,000", "1,000", "1,000", "0", "1,000, 10", "1,000"]
+    assert rank[3:] == ["1,000", "1,000", "1,000", "0", "1,000, 10", "1,000", "50,000"]
 
 
-def test_largest_q_skips_empty_cells_and_runs_that_do_not_log_it():
+def test_largest_skips_empty_cells_and_runs_that_do_not_log_the_column():
     run = types.SimpleNamespace(progress={"q_value": np.array([np.nan, 3.0, -7.0, 5.0])})
-    assert analyze.largest_q(run) == 7.0
-    assert np.isnan(analyze.largest_q(types.SimpleNamespace(progress={})))  # not logged
+    assert analyze.largest(run, "q_value") == 7.0  # the magnitude: a critic can run away below 0
+    assert np.isnan(analyze.largest(run, "qf_loss"))  # not logged
     run.progress["q_value"] = np.array([np.nan, np.nan])  # logged, but no update yet
-    assert np.isnan(analyze.largest_q(run))
+    assert np.isnan(analyze.largest(run, "q_value"))
 
 
 def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
