@@ -93,8 +93,13 @@ DIAGNOSTICS = [
 # progress.csv columns read at the end of training: the running maximum priority, the one each
 # new transition enters with (an |TD error|; |TD error| + eps for proportional).
 END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
-# Record keys of the largest magnitudes over the whole run, with their headings.
-RUN_MAXIMA = [("largest_q", "largest \\|Q\\|"), ("largest_loss", "largest critic loss")]
+# progress.csv columns read as their largest magnitude over the run: (record key, column,
+# heading). Each is an episode's mean over its updates.
+RUN_MAXIMA = [
+    ("largest_q", "q_value", "largest \\|Q\\|"),  # the critic's mean Q on the replayed batches
+    # the critic loss; PER's weights are at most 1, so its loss is at most the unweighted one
+    ("largest_loss", "qf_loss", "largest critic loss"),
+]
 
 
 def fail(message):
@@ -183,10 +188,8 @@ def run_record(run, threshold):
         record[column] = second_half_mean(run, column)
     for column, _ in END_DIAGNOSTICS:
         record[column] = last_logged(run, column)
-    record["largest_q"] = largest(run, "q_value")  # the episode's mean Q on the replayed batches
-    # The episode's mean critic loss; PER's weights are at most 1, so its loss is at most its
-    # unweighted squared TD error.
-    record["largest_loss"] = largest(run, "qf_loss")
+    for key, column, _ in RUN_MAXIMA:
+        record[key] = largest(run, column)
     return record
 
 
@@ -307,7 +310,8 @@ def improvement_table(records, reps, seed, min_seeds):
 def diagnostics_table(records, reps, seed):
     """What each variant replayed: the DIAGNOSTICS columns over the second half of training,
     the END_DIAGNOSTICS at its end, the RUN_MAXIMA over the whole run."""
-    keyed = DIAGNOSTICS + END_DIAGNOSTICS + RUN_MAXIMA
+    keyed = DIAGNOSTICS + END_DIAGNOSTICS + [(key, heading) for key, _, heading in RUN_MAXIMA]
+    whole = {"replay_age"} | {key for key, _, _ in RUN_MAXIMA}  # in the hundreds and up
     logged = [
         (key, heading)
         for key, heading in keyed
@@ -325,8 +329,7 @@ def diagnostics_table(records, reps, seed):
             cells = [env_id, VARIANTS.get(script, script)]
             for key, _ in logged:
                 summary = summarize([r[key] for r in rows], reps, seed)
-                whole = key in ("replay_age", "largest_q", "largest_loss")  # in the hundreds
-                cells.append(cell(summary, digits=0 if whole else 3))
+                cells.append(cell(summary, digits=0 if key in whole else 3))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -526,7 +529,7 @@ def each_run_table(pools, records):
     task's threshold."""
     columns = ["task", "variant", "seed", "final return", "best evaluation", "AUC"]
     columns += ["drop below best", "first at threshold (step, episode)"]
-    columns += [heading for _, heading in RUN_MAXIMA]
+    columns += [heading for _, _, heading in RUN_MAXIMA]
     lines = ["| " + " | ".join(columns) + " |", "|---|---|" + "---:|" * (len(columns) - 2)]
     for env_id in pools:
         for script, runs in pools[env_id].items():
@@ -539,7 +542,7 @@ def each_run_table(pools, records):
                     first = "never"
                 cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
                 cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
-                peaks = [record[key] for key, _ in RUN_MAXIMA]
+                peaks = [record[key] for key, _, _ in RUN_MAXIMA]
                 peaks = [f"{peak:,.0f}" if np.isfinite(peak) else "n/a" for peak in peaks]
                 lines.append("| " + " | ".join(cells + [first] + peaks) + " |")
     return "\n".join(lines)
