@@ -1,0 +1,180 @@
+"""Which of a run's evaluations were played by an actor stuck at one corner of the action box.
+
+    python plots/corner_policy.py sweep/field/Walker2d-v5__ddpg_uniform__3__*/
+
+A tanh actor whose last layer's outputs grow past about 9 in size returns exactly its bounds in
+float32, whatever the state: it plays one constant action, a corner of the action box. A run
+needs no saved model to show this, because its evaluations replay: the evaluation environment is
+seeded `seed + 1` and plays `eval_episodes` noise-free episodes each time. For each corner
+(2^action_dim of them), this plays the episodes of every evaluation in the log with that constant
+action and reports the evaluations whose logged mean return it reproduces exactly, to the last
+bit. The corner's action is computed by the scripts' own Actor with its last layer's weights
+zeroed and its biases at ±20.
+
+Each corner replays the evaluation environment from its seeding, episode by episode. Once one
+of an evaluation's episodes returns outside the evaluation's logged minimum and maximum, the
+corner cannot reproduce it, and its remaining episodes are skipped by resetting past them. That
+gives the next episode the start that playing would have, on a task whose steps draw nothing from
+the environment's generator (the MuJoCo tasks); each played episode checks this, and a task whose
+steps draw random numbers stops the check with one line and exit code 1.
+
+`--out FILE` also writes the table in Markdown. Bad input (no such folder, no readable
+config.json or eval.csv, a task that cannot be made) prints one line on stderr and exits with
+code 2.
+"""
+
+import argparse
+import csv
+import itertools
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+# These are the same text in all three scripts (tests/test_diff.py holds them to it).
+from ddpg_uniform import Actor, bad_input, check_env, make_env  # noqa: E402
+
+SATURATED = 20.0  # tanh(20) is 1.0 in float32
+
+
+def read_run(run_dir):
+    """(config, evaluations) of a run folder: config holds env_id, seed and eval_episodes;
+    evaluations are dicts of step, mean, min and max."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config = json.load(f)
+        config = {
+            "env_id": str(config["env_id"]),
+            "seed": int(config["seed"]),
+            "eval_episodes": int(config["eval_episodes"]),
+        }
+        with open(os.path.join(run_dir, "eval.csv"), newline="") as f:
+            evaluations = [
+                {key: float(row[f"eval_return_{key}"]) for key in ("mean", "min", "max")}
+                | {"step": int(row["global_step"])}
+                for row in csv.DictReader(f)
+            ]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        bad_input(f"{run_dir}: cannot read config.json and eval.csv ({error})")
+    if not evaluations or config["eval_episodes"] < 1:
+        bad_input(f"{run_dir}: eval.csv holds no evaluation")
+    return config, evaluations
+
+
+def corner_action(env, signs):
+    """The action of the scripts' actor saturated at `signs` (+1 or -1 per component)."""
+    space = env.action_space
+    actor = Actor(env.observation_space.shape[0], space.low, space.high, hidden=(1, 1))
+    with torch.no_grad():
+        actor.fc_mu.weight.zero_()
+        actor.fc_mu.bias.copy_(SATURATED * torch.tensor(signs, dtype=torch.float32))
+        return actor(torch.zeros(env.observation_space.shape[0])).numpy()
+
+
+class Replay:
+    """The run's evaluation environment, made afresh: its episodes come in order, each played
+    with a constant action or skipped."""
+
+    def __init__(self, env_id, seed):
+        self.env = make_env(env_id, seed + 1)  # as the run's evaluation environment was made
+        self.generator = self.env.unwrapped.np_random.bit_generator
+
+    def skip(self):
+        self.env.reset()
+
+    def play(self, action):
+        """The next episode's return with the constant action."""
+        self.env.reset()
+        at_start = self.generator.state
+        episode_return, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = self.env.step(action)
+            episode_return += float(reward)  # summed as the scripts' evaluate() sums it
+            done = terminated or truncated
+        if self.generator.state != at_start:
+            print(f"corner_policy.py: the steps of {self.env.spec.id} draw random numbers, so "
+                  "its episodes cannot be skipped", file=sys.stderr)  # fmt: skip
+            sys.exit(1)
+        return episode_return
+
+    def close(self):
+        self.env.close()
+
+
+def plays_evaluation(replay, action, evaluation, episodes):
+    """Whether the constant action gives the evaluation's logged mean return exactly; either way
+    the environment ends past the evaluation's episodes."""
+    returns = []
+    for played in range(1, episodes + 1):
+        returns.append(replay.play(action))
+        if not evaluation["min"] <= returns[-1] <= evaluation["max"]:
+            for _ in range(episodes - played):
+                replay.skip()
+            return False
+    return np.array(returns).mean() == evaluation["mean"]  # the mean as the scripts take it
+
+
+def corners_of(config, evaluations):
+    """{corner signs: the steps of the evaluations it reproduces}, for the corners that reproduce
+    at least one."""
+    env = make_env(config["env_id"], 0)
+    action_dim = env.action_space.shape[0]
+    env.close()
+    found = {}
+    for signs in itertools.product((1, -1), repeat=action_dim):
+        replay = Replay(config["env_id"], config["seed"])
+        action = corner_action(replay.env, signs)
+        episodes = config["eval_episodes"]
+        steps = [e["step"] for e in evaluations if plays_evaluation(replay, action, e, episodes)]
+        replay.close()
+        if steps:
+            found[signs] = steps
+    return found
+
+
+def describe(signs, steps, all_steps):
+    """One row: the corner, how many evaluations it plays, and from which step to the end."""
+    corner = "(" + ", ".join(f"{sign:+d}" for sign in signs) + ")"
+    tail = None  # the first step of the run of reproduced evaluations that ends the log
+    for step in reversed(all_steps):
+        if step not in steps:
+            break
+        tail = step
+    to_the_end = f"{tail:,}" if tail is not None else "no"
+    return corner, f"{len(steps)} of {len(all_steps)}", f"{steps[0]:,}", to_the_end
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dirs", nargs="+", help="run folders holding config.json and eval.csv")
+    parser.add_argument("--out", help="also write the table to this Markdown file")
+    args = parser.parse_args()
+    runs = {}  # everything is read and checked before the first corner is played
+    for run_dir in args.run_dirs:
+        if not os.path.isdir(run_dir):
+            bad_input(f"{run_dir}: no such folder")
+        runs[os.path.basename(os.path.normpath(run_dir))] = read_run(run_dir)
+    for env_id in {config["env_id"] for config, _ in runs.values()}:
+        check_env(env_id)
+    torch.set_num_threads(1)
+    header = ["run", "corner", "evaluations it plays", "first", "every one from"]
+    rows = []
+    for name, (config, evaluations) in runs.items():
+        all_steps = [evaluation["step"] for evaluation in evaluations]
+        found = corners_of(config, evaluations)
+        these = [[name, *describe(signs, steps, all_steps)] for signs, steps in found.items()]
+        for row in these or [[name, "none", f"0 of {len(all_steps)}", "", ""]]:
+            print(" | ".join(row), flush=True)
+            rows.append(row)
+    if args.out:
+        lines = ["| " + " | ".join(header) + " |", "|---|---|---:|---:|---:|"]
+        lines += ["| " + " | ".join(row) + " |" for row in rows]
+        with open(args.out, "w") as f:
+            f.write("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
