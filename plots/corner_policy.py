@@ -24,9 +24,7 @@ code 2.
 """
 
 import argparse
-import csv
 import itertools
-import json
 import os
 import sys
 
@@ -36,6 +34,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # These are the same text in all three scripts (tests/test_diff.py holds them to it).
 from ddpg_uniform import Actor, bad_input, check_env, make_env  # noqa: E402
+from run_folders import RunError, read_columns, read_config  # noqa: E402
 
 SATURATED = 20.0  # tanh(20) is 1.0 in float32
 
@@ -44,20 +43,21 @@ def read_run(run_dir):
     """(config, evaluations) of a run folder: config holds env_id, seed and eval_episodes;
     evaluations are dicts of step, mean, min and max."""
     try:
-        with open(os.path.join(run_dir, "config.json")) as f:
-            config = json.load(f)
+        config = read_config(run_dir)
         config = {
             "env_id": str(config["env_id"]),
             "seed": int(config["seed"]),
             "eval_episodes": int(config["eval_episodes"]),
         }
-        with open(os.path.join(run_dir, "eval.csv"), newline="") as f:
-            evaluations = [
-                {key: float(row[f"eval_return_{key}"]) for key in ("mean", "min", "max")}
-                | {"step": int(row["global_step"])}
-                for row in csv.DictReader(f)
-            ]
-    except (OSError, ValueError, KeyError, TypeError) as error:
+        columns = read_columns(os.path.join(run_dir, "eval.csv"))
+        evaluations = [
+            {"step": int(step), "mean": mean, "min": low, "max": high}
+            for step, mean, low, high in zip(
+                columns["global_step"], columns["eval_return_mean"],
+                columns["eval_return_min"], columns["eval_return_max"],
+            )
+        ]  # fmt: skip
+    except (RunError, OSError, ValueError, KeyError, TypeError) as error:
         bad_input(f"{run_dir}: cannot read config.json and eval.csv ({error})")
     if not evaluations or config["eval_episodes"] < 1:
         bad_input(f"{run_dir}: eval.csv holds no evaluation")
@@ -123,11 +123,10 @@ def corners_of(config, evaluations):
     env = make_env(config["env_id"], 0)
     action_dim = env.action_space.shape[0]
     env.close()
-    found = {}
+    found, episodes = {}, config["eval_episodes"]
     for signs in itertools.product((1, -1), repeat=action_dim):
         replay = Replay(config["env_id"], config["seed"])
         action = corner_action(replay.env, signs)
-        episodes = config["eval_episodes"]
         steps = [e["step"] for e in evaluations if plays_evaluation(replay, action, e, episodes)]
         replay.close()
         if steps:
