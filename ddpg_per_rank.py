@@ -38,6 +38,7 @@ import csv
 import dataclasses
 import json
 import os
+import signal
 import sys
 import time
 from collections import Counter, defaultdict
@@ -373,6 +374,16 @@ class CsvLog:
         self.file.flush()
 
 
+def stop_on_ctrl_c(run_dir):
+    """Make Ctrl-C end the run with one line on stderr instead of a traceback."""
+
+    def stop(signum, frame):
+        tqdm.write(f"interrupted; the logs so far are in {run_dir}", file=sys.stderr)
+        sys.exit(128 + signum)  # 130: the shell's code for a program ended by Ctrl-C
+
+    signal.signal(signal.SIGINT, stop)
+
+
 if __name__ == "__main__":
     args = parse_args()
     check_env(args.env_id)
@@ -381,6 +392,7 @@ if __name__ == "__main__":
         args.runs_dir, f"{args.env_id}__{exp_name}__{args.seed}__{int(time.time())}"
     )
     os.makedirs(run_dir)
+    stop_on_ctrl_c(run_dir)  # the logs, flushed row by row, stay as they are
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(dataclasses.asdict(args), f, indent=2)
 

@@ -5,6 +5,7 @@
 * bad command-line input: exit code 2, one line on stderr, no runs folder
 * end-to-end runs on Pendulum-v1 and InvertedPendulum-v5 (subprocesses, cwd = a tmp dir)
 * same seed twice gives the same episodic returns
+* Ctrl-C: exit code 130, one line on stderr, the logs whole
 * truncation vs termination in the stored transitions (in-process, TinyChain-v0)
 * the networks: their layers, where the critic takes the action, their initialisation
 
@@ -20,6 +21,7 @@ import json
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -749,6 +751,60 @@ def test_same_seed_same_returns(script, e2e_results):
     _, rows_b = read_csv(run_dir(second) / "progress.csv")
     assert len(rows_a) >= 2, "test design: too few episodes to compare"
     assert [r["episodic_return"] for r in rows_a] == [r["episodic_return"] for r in rows_b]
+
+
+# --------------------------------------------------------------------------- Ctrl-C
+
+INTERRUPT_ARGS = (
+    "--env-id InvertedPendulum-v5 --total-timesteps 1000000 --learning-starts 100"
+    " --eval-episodes 1 --no-capture-video --no-save-model --no-cuda --threads 1"
+).split()  # a run far too long to finish: only the interrupt ends it
+INTERRUPT_AFTER_EPISODES = 3
+
+
+def interrupt_run(script, cwd):
+    """Start a long run, send it SIGINT (what Ctrl-C sends) once it has logged a few episodes."""
+    started = time.time()
+    with open(cwd / "stdout", "w") as out, open(cwd / "stderr", "w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, str(script_path(script)), *INTERRUPT_ARGS],
+            cwd=cwd, env=subprocess_env(), stdout=out, stderr=err,
+        )  # fmt: skip
+        try:
+            while time.time() - started < 240 and proc.poll() is None:
+                logs = list(cwd.glob("runs/*/progress.csv"))
+                if logs and len(logs[0].read_text().splitlines()) > INTERRUPT_AFTER_EPISODES:
+                    break
+                time.sleep(0.2)
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=60)
+        finally:
+            proc.kill()
+    stdout, stderr = (cwd / "stdout").read_text(), (cwd / "stderr").read_text()
+    return Run(script, INTERRUPT_ARGS, cwd, proc.returncode, stdout, stderr, started, time.time())
+
+
+@pytest.fixture(scope="module")
+def interrupted_runs(tmp_path_factory):
+    folders = {s: tmp_path_factory.mktemp(f"interrupt-{s}") for s in SCRIPTS}
+    return run_all({s: (lambda s=s: interrupt_run(s, folders[s])) for s in SCRIPTS})
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_ctrl_c_ends_the_run_with_one_line_and_keeps_its_logs(script, interrupted_runs):
+    run = interrupted_runs[script]
+    assert run.returncode == 128 + signal.SIGINT, run.describe()
+    assert "Traceback" not in run.stderr, run.describe()
+    folder = run_dir(run)
+    said = [line for line in run.stderr.splitlines() if "interrupted" in line]
+    assert said == [f"interrupted; the logs so far are in {folder.relative_to(run.cwd)}"], said
+    assert json.loads((folder / "config.json").read_text())["env_id"] == "InvertedPendulum-v5"
+    text = (folder / "progress.csv").read_text()
+    assert text.endswith("\n")  # no row cut short
+    columns, rows = read_csv(folder / "progress.csv")
+    assert len(rows) >= INTERRUPT_AFTER_EPISODES
+    assert all(len(row) == len(columns) and None not in row.values() for row in rows)
+    assert read_csv(folder / "eval.csv")[0]  # its header, written before the first step
 
 
 # ----------------------------------------------------------------- truncation vs termination
