@@ -18,15 +18,18 @@ gives the next episode the start that playing would have, on a task whose steps 
 the environment's generator (the MuJoCo tasks); each played episode checks this, and a task whose
 steps draw random numbers stops the check with one line and exit code 1.
 
-`--out FILE` also writes the table in Markdown. Bad input (no such folder, no readable
+`--workers N` checks N runs at a time, one process and one thread each; the table keeps the order
+of the folders given. `--out FILE` also writes the table in Markdown. Bad input (no such folder, no readable
 config.json or eval.csv, a task that cannot be made) prints one line on stderr and exits with
 code 2.
 """
 
 import argparse
 import itertools
+import multiprocessing
 import os
 import sys
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
@@ -37,6 +40,10 @@ from ddpg_uniform import Actor, bad_input, check_env, make_env  # noqa: E402
 from run_folders import RunError, read_columns, read_config  # noqa: E402
 
 SATURATED = 20.0  # tanh(20) is 1.0 in float32
+
+
+class StepsDrawRandomNumbers(Exception):
+    """A task whose episodes cannot be skipped: its steps draw from the environment's generator."""
 
 
 def read_run(run_dir):
@@ -95,9 +102,10 @@ class Replay:
             episode_return += float(reward)  # summed as the scripts' evaluate() sums it
             done = terminated or truncated
         if self.generator.state != at_start:
-            print(f"corner_policy.py: the steps of {self.env.spec.id} draw random numbers, so "
-                  "its episodes cannot be skipped", file=sys.stderr)  # fmt: skip
-            sys.exit(1)
+            raise StepsDrawRandomNumbers(
+                f"the steps of {self.env.spec.id} draw random numbers, so its episodes cannot be "
+                "skipped"
+            )
         return episode_return
 
     def close(self):
@@ -134,6 +142,26 @@ def corners_of(config, evaluations):
     return found
 
 
+def rows_of(name, config, evaluations):
+    """The table's rows for one run: one per corner found, or one that says none."""
+    torch.set_num_threads(1)
+    all_steps = [evaluation["step"] for evaluation in evaluations]
+    found = corners_of(config, evaluations)
+    rows = [[name, *describe(signs, steps, all_steps)] for signs, steps in found.items()]
+    return rows or [[name, "none", f"0 of {len(all_steps)}", "", ""]]
+
+
+def rows_in_order(runs, workers):
+    """Each run's rows, in the order of `runs`, checked `workers` runs at a time."""
+    names, run_data = list(runs), list(runs.values())
+    if workers == 1:
+        yield from (rows_of(name, *data) for name, data in zip(names, run_data))
+        return
+    spawn = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch threads
+    with ProcessPoolExecutor(workers, mp_context=spawn) as pool:
+        yield from pool.map(rows_of, names, *zip(*run_data))
+
+
 def describe(signs, steps, all_steps):
     """One row: the corner, how many evaluations it plays, and from which step to the end."""
     corner = "(" + ", ".join(f"{sign:+d}" for sign in signs) + ")"
@@ -150,7 +178,11 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dirs", nargs="+", help="run folders holding config.json and eval.csv")
     parser.add_argument("--out", help="also write the table to this Markdown file")
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help="check N runs at a time (default 1)")  # fmt: skip
     args = parser.parse_args()
+    if args.workers < 1:
+        bad_input("--workers must be >= 1")
     runs = {}  # everything is read and checked before the first corner is played
     for run_dir in args.run_dirs:
         if not os.path.isdir(run_dir):
@@ -158,16 +190,16 @@ def main():
         runs[os.path.basename(os.path.normpath(run_dir))] = read_run(run_dir)
     for env_id in {config["env_id"] for config, _ in runs.values()}:
         check_env(env_id)
-    torch.set_num_threads(1)
     header = ["run", "corner", "evaluations it plays", "first", "every one from"]
     rows = []
-    for name, (config, evaluations) in runs.items():
-        all_steps = [evaluation["step"] for evaluation in evaluations]
-        found = corners_of(config, evaluations)
-        these = [[name, *describe(signs, steps, all_steps)] for signs, steps in found.items()]
-        for row in these or [[name, "none", f"0 of {len(all_steps)}", "", ""]]:
-            print(" | ".join(row), flush=True)
-            rows.append(row)
+    try:
+        for these in rows_in_order(runs, args.workers):
+            for row in these:
+                print(" | ".join(row), flush=True)
+                rows.append(row)
+    except StepsDrawRandomNumbers as error:
+        print(f"corner_policy.py: {error}", file=sys.stderr)
+        sys.exit(1)
     if args.out:
         lines = ["| " + " | ".join(header) + " |", "|---|---|---:|---:|---:|"]
         lines += ["| " + " | ".join(row) + " |" for row in rows]

@@ -98,14 +98,19 @@ class NoisyChain(tiny_env.TinyChainEnv):
         return obs, reward + self.np_random.normal(), terminated, truncated, info
 
 
-def test_a_task_whose_steps_draw_random_numbers_stops_the_check(tmp_path, capsys):
+def test_a_task_whose_steps_draw_random_numbers_stops_the_check(tmp_path, capsys, monkeypatch):
     if "NoisyTinyChain-v0" not in gym.registry:
         gym.register(id="NoisyTinyChain-v0", entry_point=NoisyChain, max_episode_steps=5)
     folder = write_run(tmp_path, "NoisyTinyChain-v0", 0, 1, [actor_for("NoisyTinyChain-v0")])
-    with pytest.raises(SystemExit) as exit_:
+    with pytest.raises(corner_policy.StepsDrawRandomNumbers):
         corners(folder)
+    monkeypatch.setattr(sys, "argv", ["corner_policy.py", str(folder)])
+    with pytest.raises(SystemExit) as exit_:
+        corner_policy.main()
     assert exit_.value.code == 1
-    assert capsys.readouterr().err.count("\n") == 1
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "draw random numbers" in captured.err
+    assert captured.out == ""
 
 
 def run_tool(*args, cwd=None):
@@ -124,6 +129,32 @@ def test_command_line_prints_and_writes_the_table(tmp_path):
     row = "Hopper-v5__x__1__1 | (+1, +1, +1) | 1 of 2 | 2,000 | 2,000"
     assert proc.stdout.splitlines() == [row]
     assert out.read_text().splitlines()[2] == f"| {row} |"
+
+
+def test_workers_check_runs_side_by_side_and_keep_their_order(tmp_path):
+    fresh = actor_for("Hopper-v5")
+    runs = [
+        write_run(tmp_path / "Hopper-v5__x__1__1", "Hopper-v5", 1, 1,
+                  [fresh, actor_for("Hopper-v5", (1, 1, 1))]),
+        write_run(tmp_path / "Hopper-v5__x__2__1", "Hopper-v5", 2, 1, [fresh]),
+        write_run(tmp_path / "Hopper-v5__x__3__1", "Hopper-v5", 3, 1,
+                  [actor_for("Hopper-v5", (-1, 1, -1)), fresh]),
+    ]  # fmt: skip
+    one_at_a_time = run_tool(*runs)
+    side_by_side = run_tool(*runs, "--workers", "2")
+    assert one_at_a_time.returncode == side_by_side.returncode == 0, side_by_side.stderr
+    assert side_by_side.stdout == one_at_a_time.stdout
+    assert [row.split(" | ")[:2] for row in side_by_side.stdout.splitlines()] == [
+        ["Hopper-v5__x__1__1", "(+1, +1, +1)"],
+        ["Hopper-v5__x__2__1", "none"],
+        ["Hopper-v5__x__3__1", "(-1, +1, -1)"],
+    ]
+
+
+def test_workers_below_one_is_bad_input(tmp_path):
+    run = write_run(tmp_path / "run", "Hopper-v5", 1, 1, [actor_for("Hopper-v5")])
+    proc = run_tool(run, "--workers", "0")
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and proc.stdout == ""
 
 
 @pytest.mark.parametrize("case", ["no folder", "no eval.csv", "unknown task", "no evaluation"])
