@@ -18,10 +18,10 @@ gives the next episode the start that playing would have, on a task whose steps 
 the environment's generator (the MuJoCo tasks); each played episode checks this, and a task whose
 steps draw random numbers stops the check with one line and exit code 1.
 
-`--workers N` checks N runs at a time, one process and one thread each; the table keeps the order
-of the folders given. `--out FILE` also writes the table in Markdown. Bad input (no such folder, no readable
-config.json or eval.csv, a task that cannot be made) prints one line on stderr and exits with
-code 2.
+`--workers N` checks N runs at a time, one process and one thread each; the table keeps the
+order of the folders given. `--out FILE` also writes the table in Markdown. Bad input (no such
+folder, no readable config.json or eval.csv, a task that cannot be made, `--workers` below 1)
+prints one line on stderr and exits with code 2.
 """
 
 import argparse
@@ -142,9 +142,11 @@ def corners_of(config, evaluations):
     return found
 
 
-def rows_of(name, config, evaluations):
-    """The table's rows for one run: one per corner found, or one that says none."""
+def rows_of(name, run):
+    """The table's rows for one run, (config, evaluations): one per corner found, or one that
+    says none."""
     torch.set_num_threads(1)
+    config, evaluations = run
     all_steps = [evaluation["step"] for evaluation in evaluations]
     found = corners_of(config, evaluations)
     rows = [[name, *describe(signs, steps, all_steps)] for signs, steps in found.items()]
@@ -153,13 +155,12 @@ def rows_of(name, config, evaluations):
 
 def rows_in_order(runs, workers):
     """Each run's rows, in the order of `runs`, checked `workers` runs at a time."""
-    names, run_data = list(runs), list(runs.values())
     if workers == 1:
-        yield from (rows_of(name, *data) for name, data in zip(names, run_data))
+        yield from map(rows_of, runs, runs.values())
         return
     spawn = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch threads
     with ProcessPoolExecutor(workers, mp_context=spawn) as pool:
-        yield from pool.map(rows_of, names, *zip(*run_data))
+        yield from pool.map(rows_of, runs, runs.values())
 
 
 def describe(signs, steps, all_steps):
