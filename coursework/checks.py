@@ -1,32 +1,29 @@
 """The grader's first test of a PER script: each graded part leaves what the rest of its file
 reads (parts.INTERFACE), and a crash is told as the part's own line, never another's.
 
-The grader copies this file into its scratch folder as tests/test_interface.py and runs it
-before tests/test_formulas.py; grading.json beside the tests names the script, the parts taken
-from the student's file ("graded") and where each part's body lies in the hybrid. The script
-runs once, in this process, with test_formulas.py's flags; before each step the loop's names
-are checked against what the graded parts promise. So a part left as `pass` fails as "part 4:
-rb is not defined", not as the harness's KeyError or part 9's stack of an empty list.
+The grader copies this file into its checks' folder as tests/test_interface.py and runs it before
+tests/test_formulas.py; grading.json beside the tests names the script, the parts taken from the
+student's file ("graded") and where each part's body lies in the hybrid. The hybrid runs in the
+submission's own process (remote.py), with test_formulas.py's flags; what the loop holds at the
+start of each step comes back as data, and the promises of the graded parts are checked here.
+So a part left as `pass` fails as "part 4: rb is not defined", not as the harness's KeyError or
+part 9's stack of an empty list.
 """
 
-import importlib
 import json
-import signal
-import sys
-import traceback
 from pathlib import Path
 
 import pytest
 import torch
 
-from stepper import run_in_process
+from remote import Gone, submission
 from test_formulas import ARGS, PER_ARGS, variant
 
 ROOT = Path(__file__).resolve().parent.parent
 GRADING = json.loads((ROOT / "grading.json").read_text(encoding="utf-8"))
 SCRIPT = ROOT / GRADING["script"]
+HYBRID = (ROOT / GRADING["hybrid"]).read_text(encoding="utf-8").split("\n")
 GRADED = GRADING["graded"]
-TIME_LIMIT = 60  # seconds for the 48 steps: more means an endless loop
 
 
 class Broken(Exception):
@@ -77,36 +74,31 @@ def buffer_promises(module, number):
             )
 
 
-def loop_promises(ns, learning, started=True):
-    """Parts 4-8, on the loop's names at the start of a step (`started`: a step ran before it;
-    `learning`: an update ran)."""
+def loop_promises(facts, learning, started=True):
+    """Parts 4-8, on what the loop held at the start of a step (`started`: a step ran before it;
+    `learning`: an update ran), as runner.facts reports it."""
     promises = {
-        4: lambda: "rb" in ns and isinstance(ns["rb"], ns["ReplayBuffer"]),
-        5: lambda: not started or isinstance(ns.get("beta"), float),
-        6: lambda: not learning or all(name in ns for name in ("batch", "weights", "indices")),
-        7: lambda: (
-            not learning or (torch.is_tensor(ns.get("qf_loss")) and ns["qf_loss"].dim() == 0)
-        ),  # fmt: skip
-        8: lambda: (
-            len(ns["updates"].get("mean_weight", ())) == len(ns["updates"].get("qf_loss", ()))
-        ),  # fmt: skip
+        4: lambda: facts["rb"],
+        5: lambda: not started or facts["beta"] == "float",
+        6: lambda: not learning or len(facts["defined"]) == 3,
+        7: lambda: not learning or facts["qf_loss"] == [],
+        8: lambda: facts["mean_weight"] == facts["updates_qf_loss"],
     }
     said = {
         4: "rb is not defined as a ReplayBuffer (the loop calls rb.add and rb.sample)",
         5: "beta is not defined as a float (the loop passes it to rb.sample and logs it)",
         6: "batch, weights and indices are not all defined after rb.sample",
-        7: f"qf_loss is a scalar tensor (the mean over the batch): got {shape_of(ns.get('qf_loss'))}",  # fmt: skip
+        7: f"qf_loss is a scalar tensor (the mean over the batch): got {shape_of(facts['qf_loss'])}",  # fmt: skip
         8: 'updates["mean_weight"] gets the batch\'s weights at every update: expected '
-        f"{len(ns.get('updates', {}).get('qf_loss', ()))} entries this episode, got "
-        f"{len(ns.get('updates', {}).get('mean_weight', ()))}",
+        f"{facts['updates_qf_loss']} entries this episode, got {facts['mean_weight']}",
     }
     for number in GRADED:
-        if number in promises and "updates" in ns and not promises[number]():
+        if number in promises and facts["updates"] and not promises[number]():
             raise Broken(f"part {number}: {said[number]}")
 
 
-def shape_of(value):
-    return f"shape {tuple(value.shape)}" if torch.is_tensor(value) else type(value).__name__
+def shape_of(found):
+    return f"shape {tuple(found)}" if isinstance(found, list) else str(found)[:40]
 
 
 # ----------------------------------------------------------------- where a crash happened
@@ -120,75 +112,53 @@ def part_at(line):
     return None
 
 
-def script_frame(error):
-    """The innermost frame of the traceback that runs a line of the script."""
-    frames = [f for f, _ in traceback.walk_tb(error.__traceback__) if Path(f.f_code.co_filename) == SCRIPT]  # fmt: skip
-    return frames[-1] if frames else None
-
-
-def told(error, ns=None):
+def told(error):
     """A crash, told in the words of the graded part: its own line if it raised there; else
     the promise it broke; else the error, without the line of the code that hit it."""
-    frame = script_frame(error)
-    line = frame.f_lineno if frame else None
+    lines = [n for n in error["lines"] if isinstance(n, int) and 1 <= n <= len(HYBRID)]
+    line = lines[-1] if lines else None
     number = part_at(line) if line else None
+    what = f"{error['type']}: {error['message']}"
     if number in GRADED:
-        code = SCRIPT.read_text(encoding="utf-8").split("\n")[line - 1].strip()
-        return f"part {number} crashes at line {line}: {code}\n{type(error).__name__}: {error}"
-    if frame is not None:
+        return f"part {number} crashes at line {line}: {HYBRID[line - 1].strip()}\n{what}"
+    if error.get("facts"):
         try:
-            loop_promises(frame.f_globals, learning=True)
+            loop_promises(error["facts"], learning=True)
         except Broken as broken:
             return str(broken)
     parts = ", ".join(str(n) for n in GRADED)
-    return f"the code around part(s) {parts} failed on what they leave: {type(error).__name__}: {error}"  # fmt: skip
+    return f"the code around part(s) {parts} failed on what they leave: {what}"
 
 
 # ----------------------------------------------------------------- the test
 
 
-class Watch:
-    """Stands in for tqdm: checks the loop's names before each step."""
-
-    def __init__(self, iterable, **_):
-        self.iterable = iterable
-
-    def __iter__(self):
-        ns = sys._getframe(1).f_globals
-        learning_starts = ns["args"].learning_starts
-        for step in self.iterable:
-            loop_promises(ns, learning=step >= learning_starts, started=step > 0)
-            yield step
-        loop_promises(ns, learning=True)
-
-    def set_postfix(self, *args, **kwargs):
-        pass
-
-    def close(self):
-        pass
-
-
-def out_of_time(signum, frame):
-    raise TimeoutError(f"no end within {TIME_LIMIT} s: an endless loop?")
-
-
-def test_each_graded_part_leaves_what_the_file_reads(tmp_path):
-    sys.path.insert(0, str(ROOT))
-    signal.signal(signal.SIGALRM, out_of_time)
-    signal.alarm(TIME_LIMIT)
+def test_each_graded_part_leaves_what_the_file_reads():
     try:
-        module = importlib.import_module(SCRIPT.stem)
+        module = submission().module(SCRIPT.stem)
         for number in (1, 3):
             if number in GRADED:
                 try:
                     buffer_promises(module, number)
                 except Broken as broken:
                     pytest.fail(f"part {number}: {broken}", pytrace=False)
-        argv = ARGS + PER_ARGS[variant(SCRIPT)]
-        run_in_process(SCRIPT, argv, tmp_path, bar=Watch)
+                except Gone:
+                    raise
+                except Exception as error:  # the student's code may raise anything
+                    pytest.fail(f"part {number} crashes: {type(error).__name__}: {error}", pytrace=False)  # fmt: skip
+        record = submission().run(SCRIPT.name, ARGS + PER_ARGS[variant(SCRIPT)])
+    except Gone as gone:
+        pytest.fail(str(gone), pytrace=False)
+    except Exception as error:  # the module's import: the student's code may raise anything
+        pytest.fail(f"the script does not import: {type(error).__name__}: {error}", pytrace=False)
+    steps = record["facts"]
+    learning_starts = steps[0]["learning_starts"] if steps else 0
+    try:
+        for step, facts in enumerate(steps):
+            last = step == len(steps) - 1 and record["error"] is None
+            learning = last or (learning_starts is not None and step >= learning_starts)
+            loop_promises(facts, learning=learning, started=step > 0)
     except Broken as broken:
         pytest.fail(str(broken), pytrace=False)
-    except Exception as error:  # the student's code may raise anything
-        pytest.fail(told(error), pytrace=False)
-    finally:
-        signal.alarm(0)
+    if record["error"] is not None:
+        pytest.fail(told(record["error"]), pytrace=False)
