@@ -8,7 +8,7 @@ import stat
 import sys
 from pathlib import Path
 
-from coursework import batch
+from coursework import batch, jail
 from coursework.grade import HELPERS, as_dict, gradescope, grade_files, report_lines
 from coursework.parts import REPO, SCRIPTS, SUMTREE, SUMTREE_PARTS, BadFile, assignment_text
 from coursework.parts import find_parts, raise_line, read_lines
@@ -18,6 +18,7 @@ UNIFORM = "ddpg_uniform.py"
 GRADER_TESTS = ("test_formulas.py", "test_buffers.py", "test_sumtree.py")
 PACKAGE = ("__init__.py", "__main__.py", "parts.py", "grade.py", "sandbox.py", "batch.py")
 PACKAGE += ("checks.py", "selfcheck.py", "key.py", "sheet.md", "key.md", "key_template.md")
+PACKAGE += ("jail.py", "remote.py", "runner.py", "wire.py")
 AUTOGRADER = ("setup.sh", "run_autograder", "requirements.txt", "README.md")
 
 
@@ -114,6 +115,29 @@ def make(out, sumtree=False, force=False):
 # ----------------------------------------------------------------- grade
 
 
+def failed_files(why):
+    return batch.failed_files(why)
+
+
+def write_results(root, results, protected=()):
+    """root/results/results.json, written whole and renamed into place (a link or a folder
+    the submission left there is replaced, never followed)."""
+    results_folder = root / "results"
+    if results_folder.is_symlink() or results_folder.exists() and not results_folder.is_dir():
+        results_folder.unlink()
+    results_folder.mkdir(exist_ok=True)
+    sandbox = jail.describe()
+    if protected:
+        sandbox += f"; closed to other users: {', '.join(protected)}"
+    text = json.dumps(gradescope(results, sandbox), indent=2) + "\n"
+    partial = results_folder / f".results.{os.getpid()}.json"
+    partial.write_text(text, encoding="utf-8")
+    target = results_folder / "results.json"
+    if target.is_dir() and not target.is_symlink():
+        shutil.rmtree(target)
+    os.replace(partial, target)
+
+
 def grade(args):
     """Exit status 0 when every part passes, 1 otherwise."""
     modes = [bool(args.files), args.gradescope is not None, args.cls is not None]
@@ -128,14 +152,17 @@ def grade(args):
         root = Path(args.gradescope or os.environ.get("AUTOGRADER_ROOT", "/autograder"))
         if not (root / "submission").is_dir():
             raise BadFile(f"{root / 'submission'}: no such folder")
-        grader = batch.Grader()
         try:
-            results = batch.grade_folder(root / "submission", grader)
-        finally:
-            grader.close()
-        (root / "results").mkdir(exist_ok=True)
-        text = json.dumps(gradescope(results), indent=2) + "\n"
-        (root / "results" / "results.json").write_text(text, encoding="utf-8")
+            protected = jail.protect([HERE.parent])
+            grader = batch.Grader()
+            try:
+                results = batch.grade_folder(root / "submission", grader)
+            finally:
+                grader.close()
+        except Exception as error:  # whatever happens, Gradescope gets a results.json
+            results = failed_files(f"the grader could not grade this submission ({type(error).__name__})")  # fmt: skip
+            protected = []
+        write_results(root, results, protected)
         print("\n".join(line for r in results for line in report_lines(r)))
         print(f"wrote {root / 'results' / 'results.json'}")
         return True  # the score is in results.json; the autograder itself succeeded

@@ -18,6 +18,7 @@ from coursework.parts import read_lines
 
 ASSIGNMENT = REPO / "assignment.json"  # written by make into the grader's folder
 STUDENTS_AT_A_TIME = 2
+MAX_FILE = 1_000_000  # bytes of a student's file
 
 
 def assignment_files():
@@ -35,6 +36,8 @@ def found_files(folder):
     for path in sorted(Path(folder).rglob("*.py")):
         if "__pycache__" in path.parts or path.name.startswith("."):
             continue
+        if path.is_symlink() or not path.is_file():
+            continue  # a link (to a file of the grader's) or a folder: not the student's file
         try:
             reference = kind_of(path)
         except BadFile:
@@ -63,10 +66,19 @@ def grade_folder(folder, grader, optional_sumtree=False):
             results.append(unread(reference, None, MISSING, f"no {reference} in the submission"))
             continue
         try:
+            if path.stat().st_size > MAX_FILE:
+                raise BadFile(f"{path.name}: over {MAX_FILE // 1000} kB")
             results.append(grader.grade(load_answer(path)))
         except BadFile as error:
-            results.append(unread(reference, path, FAIL, str(error)))
+            results.append(unread(reference, path, FAIL, str(error)[:200]))
+        except Exception as error:  # the grader's own failure on this file: reported, not a pass
+            why = f"the grader could not grade {reference} ({type(error).__name__})"
+            results.append(unread(reference, path, FAIL, why))
     return results
+
+
+def failed_files(why):
+    return [unread(reference, None, FAIL, why) for reference in assignment_files()]
 
 
 def csv_columns(results):
@@ -99,7 +111,12 @@ def grade_class(folder, csv_path, out=print):
     graders = {student.name: Grader(workers=1) for student in students}
     with ThreadPoolExecutor(STUDENTS_AT_A_TIME) as pool:
         futures = {s.name: pool.submit(grade_folder, s, graders[s.name]) for s in students}
-        results = {name: future.result() for name, future in futures.items()}
+        results = {}
+        for name, future in futures.items():
+            try:
+                results[name] = future.result()
+            except Exception as error:  # one student's grading fails: the others still count
+                results[name] = failed_files(f"the grader could not grade this folder ({type(error).__name__})")  # fmt: skip
     for grader in graders.values():
         grader.close()
     columns = csv_columns(next(iter(results.values())))

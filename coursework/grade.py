@@ -565,16 +565,34 @@ def as_dict(results):
     return {"score": score, "max_score": sum(len(r.parts) for r in results), "files": files}
 
 
-def gradescope(results):
-    """The results in Gradescope's results.json format: a score, and a test per part."""
+def gradescope(results, sandbox=""):
+    """The results in Gradescope's results.json format (plain text output): a test per part,
+    which carries the part's point, and beside it a hidden test (visible after the due date)
+    with what the checks on the configuration drawn at grading time found."""
     tests = []
     for result in results:
         for part in result.parts:
+            name = f"{result.reference} part {part.number}: {part.description}"
             output = "\n".join([part.word()] + part.details)
             tests.append(
-                {"name": f"{result.reference} part {part.number}: {part.description}"}
-                | {"score": part.score, "max_score": 1, "output": output}
+                {"name": name, "score": part.score, "max_score": 1, "output": output}
+                | {"output_format": "text", "visibility": "visible"}
+            )
+            drawn = "\n".join(part.drawn_details) or part.word()
+            tests.append(
+                {"name": f"{name} (drawn configuration)", "score": 0, "max_score": 0}
+                | {"output": drawn, "output_format": "text", "visibility": "after_due_date"}
             )
     lines = [line for result in results for line in report_lines(result)]
     score = sum(result.score for result in results)
-    return {"score": score, "output": "\n".join(lines), "tests": tests}
+    output = "\n".join(([sandbox] if sandbox else []) + lines)
+    return {"score": score, "output": output, "output_format": "text", "tests": tests}
+
+
+def failed_everywhere(reason):
+    """Results for a grading that could not run at all: every part FAIL, with the reason."""
+    results = []
+    for reference in ("ddpg_per_rank.py", "ddpg_per_proportional.py"):
+        parts = find_parts(read_lines(REPO / reference), reference)
+        results.append(FileResult(reference, "", [PartResult(p.number, p.description, FAIL, [reason]) for p in parts]))  # fmt: skip
+    return results
