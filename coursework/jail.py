@@ -125,6 +125,8 @@ def protect(folders):
     """Close the grader's folders to other users (mode 0700) where nothing else keeps them from
     the sandbox. Returns the folders whose mode was changed."""
     changed = []
+    if is_root() and namespaces()["mount"]:
+        return changed  # each submission process gets an empty folder mounted over them
     for folder in folders:
         folder = Path(folder)
         if is_root() and folder.exists() and not closed_to_others(folder):
