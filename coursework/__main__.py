@@ -153,8 +153,8 @@ def grade(args):
         if not (root / "submission").is_dir():
             raise BadFile(f"{root / 'submission'}: no such folder")
         try:
-            protected = jail.protect([HERE.parent])
             grader = batch.Grader()
+            protected = grader.protected
             try:
                 results = batch.grade_folder(root / "submission", grader)
             finally:

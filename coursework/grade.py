@@ -331,9 +331,16 @@ def run_tests(reference, text, graded, timeout=HYBRID_TIMEOUT, drawn=None):
     uid = jail.next_uid()
     try:
         entries, parts = lay_out(root, reference, text, graded, drawn)
-        grading = {"script": reference, "hybrid": f"submission/{reference}", "graded": sorted(graded)}
+        grading = {
+            "script": reference,
+            "hybrid": f"submission/{reference}",
+            "graded": sorted(graded),
+        }
         grading |= {"parts": parts, "box": entries, "uid": uid, "scratch": str(scratch)}
-        grading |= {"hidden": [str(REPO), str(root), str(CACHE)], "solution": f"solution/{reference}"}
+        grading |= {
+            "hidden": [str(REPO), str(root), str(CACHE)],
+            "solution": f"solution/{reference}",
+        }
         (root / "grading.json").write_text(json.dumps(grading), encoding="utf-8")
         report, manifest = root / "report.xml", root / "collected.json"
         command = [sys.executable, "-B", "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
@@ -392,7 +399,9 @@ def read_report(report, manifest, suite, status):
         cases = list(ET.parse(report).getroot().iter("testcase"))
     except (OSError, ValueError, ET.ParseError):
         return Outcome(False, ["the checks left no report (they crashed): not a pass"])
-    files = {name: [c for c in collected if c.startswith(f"tests/{name}::")] for name in suite.tests}
+    files = {
+        name: [c for c in collected if c.startswith(f"tests/{name}::")] for name in suite.tests
+    }
     missing = [name for name, ids in files.items() if not ids]
     if missing:
         return Outcome(False, [f"the checks of {missing[0]} did not run: not a pass"])
@@ -471,6 +480,7 @@ class Grader:
         self.runs = {}
         self.lock = threading.Lock()
         self.budget, self.deadline = budget, time.monotonic() + budget
+        self.protected = jail.protect([REPO, CACHE])  # where no mount namespace hides them
 
     def _run(self, reference, text, numbers):
         left = self.deadline - time.monotonic()

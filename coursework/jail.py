@@ -200,7 +200,9 @@ class Jail:
         for folder in self.hidden:
             inside = any(p == folder or p.startswith(folder + os.sep) for p in pythons)
             if os.path.isdir(folder) and not inside:
-                _mount(b"tmpfs", folder.encode(), b"tmpfs", MS_NOSUID | MS_NODEV, b"size=1m,mode=000")
+                _mount(
+                    b"tmpfs", folder.encode(), b"tmpfs", MS_NOSUID | MS_NODEV, b"size=1m,mode=000"
+                )
         for folder in SHARED_TMP:
             if os.path.isdir(folder):
                 options = f"size={TMP_SIZE},mode=1777".encode()

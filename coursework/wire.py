@@ -65,7 +65,11 @@ def encode(value, blobs, handle=None, depth=0):
         blobs.append(array.tobytes())
         return {"X": array.dtype.name, "shape": list(array.shape), "b": len(blobs) - 1}
     if isinstance(value, tuple) and hasattr(value, "_fields"):
-        return {"N": type(value).__name__, "f": list(value._fields), "v": [nested(v) for v in value]}
+        return {
+            "N": type(value).__name__,
+            "f": list(value._fields),
+            "v": [nested(v) for v in value],
+        }
     if isinstance(value, (list, tuple)):
         return {"L" if isinstance(value, list) else "T": [nested(v) for v in value]}
     if isinstance(value, dict):

@@ -1,10 +1,11 @@
-"""Tests of coursework/: the assignment (student/ and grader/), the self-check, the sandboxed
-part-by-part grader, and its outputs for Gradescope, JSON and a class.
+"""Tests of coursework/: the assignment (student/ and grader/), the self-check, the
+part-by-part grader (the checks in its process, the student's code in a sandboxed one), and its
+outputs for Gradescope, JSON and a class. tests/test_coursework_redteam.py attacks the grader.
 
 One assignment is made per module (with the sum tree stubbed) and shared. The slow tests: the
 self-check on a completed assignment (three short runs), the sandbox's run of a part that looks
-for the repository, and a file with one seeded mistake per part graded part by part (ten runs,
-two at a time), with a file whose stubs were left as `pass`. About 3 minutes on two cores.
+for the repository, and a file with one seeded mistake per part graded part by part (fourteen
+hybrids, two at a time), with a file whose stubs were left as `pass`.
 """
 
 import csv
@@ -298,15 +299,16 @@ def test_a_part_that_loads_the_reference_is_refused_and_a_copied_part_flagged(ma
     assert "1 of 9 parts pass" in proc.stdout and "flag: part(s) 7 identical" in proc.stdout
 
 
-def test_the_sandbox_keeps_the_repository_and_environment_out_of_reach(monkeypatch):
+def test_the_sandbox_keeps_the_repository_the_checks_and_environment_out_of_reach(monkeypatch):
     monkeypatch.setenv("COURSEWORK_PROBE", "1")
     monkeypatch.setenv("PYTHONPATH", str(REPO))
     hybrid = with_part(RANK, reference_text(RANK), 3, PROBE)
     outcome = run_tests(RANK, hybrid, [3])
     message = "\n".join(outcome.details)
-    assert not outcome.passed and "leaks []" in message, message
+    assert not outcome.passed and "part 3 crashes: RuntimeError: leaks []" in message, message
     files = re.search(r"files (\[.*?\])", message).group(1)
-    assert set(eval(files)) <= {RANK, SUMTREE, "tests", "grading.json", "__pycache__", ".hypothesis", ".benchmarks"}  # noqa: S307 (our own message)  # fmt: skip
+    # its own folder: the hybrid, sumtree.py, the environment and its side of the pipe; no test
+    assert set(eval(files)) <= {RANK, SUMTREE, "__pycache__", "runner.py", "wire.py", "tiny_env.py"}  # noqa: S307 (our own message)  # fmt: skip
 
 
 def test_the_normalised_comparison_sees_through_layout_and_comments_only(made, tmp_path):
@@ -370,14 +372,19 @@ def test_run_autograder_writes_gradescopes_results_json(made, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     results = json.loads((root / "results" / "results.json").read_text())
-    assert results["score"] == 2 and len(results["tests"]) == 21
-    for test in results["tests"]:
-        assert set(test) == {"name", "score", "max_score", "output"}
+    visible = [test for test in results["tests"] if test["visibility"] == "visible"]
+    hidden = [test for test in results["tests"] if test["visibility"] == "after_due_date"]
+    assert results["score"] == 2 and len(visible) == len(hidden) == 21
+    assert results["output_format"] == "text" and results["output"].startswith("sandbox: ")
+    for test in visible:
+        assert set(test) == {"name", "score", "max_score", "output", "output_format", "visibility"}
         assert test["max_score"] == 1 and test["score"] in (0, 1) and test["name"].split()[1] == "part"  # fmt: skip
-    part3, copied, ran = results["tests"][2], results["tests"][6], results["tests"][15]
+    assert all(t["max_score"] == 0 and t["name"].endswith("(drawn configuration)") for t in hidden)
+    part3, copied, ran = visible[2], visible[6], visible[15]
     assert part3["name"].startswith(f"{RANK} part 3:") and part3["output"].startswith(REFUSED)
     assert copied["score"] == 1 and "identical to the reference" in copied["output"]
     assert ran["name"].startswith(f"{PROPORTIONAL} part 7:") and ran == ran | {"score": 1, "output": "pass"}  # fmt: skip
+    assert hidden[15]["output"] == "pass"  # and on the configuration drawn at grading
 
 
 def test_grade_json_prints_the_results(made, tmp_path, capsys):
@@ -430,3 +437,79 @@ def test_bad_input_is_one_line_and_exit_code_2(made, tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "error:" in err, (argv, err)
     assert before == {name: (made / "student" / name).read_text() for name in ALL_FILES}
+
+
+# ----------------------------------------------------------------- what counts, what is shown
+
+
+def junit(path, cases):
+    """A junit report: cases is [(classname, name, problem tag or None), ...]."""
+    body = "".join(
+        f'<testcase classname="{c}" name="{n}">'
+        + (f'<{p} message="broke" />' if p else "")
+        + "</testcase>"  # fmt: skip
+        for c, n, p in cases
+    )
+    path.write_text(f"<testsuites><testsuite>{body}</testsuite></testsuites>")
+
+
+def test_credit_comes_only_from_a_report_where_every_collected_check_passed(tmp_path):
+    from coursework.grade import SUITES, read_report
+
+    suite, report, manifest = SUITES[RANK], tmp_path / "report.xml", tmp_path / "collected.json"
+    ids = [f"tests/{name}::test_{n}" for n, name in enumerate(suite.tests)]
+    manifest.write_text(json.dumps(ids))
+    cases = [(i.split("::")[0].removesuffix(".py").replace("/", "."), i.split("::")[1], None) for i in ids]  # fmt: skip
+    junit(report, cases)
+    assert read_report(report, manifest, suite, 0).passed
+    assert not read_report(report, manifest, suite, 1).passed  # a failing exit status
+    junit(report, cases[:-1])  # a collected check missing from the report
+    assert not read_report(report, manifest, suite, 0).passed
+    junit(report, cases[:-1] + [cases[-1][:2] + ("skipped",)])  # a skipped check
+    assert not read_report(report, manifest, suite, 0).passed
+    junit(report, cases)
+    manifest.write_text(json.dumps(ids[1:]))  # a file of the suite collected nothing
+    outcome = read_report(report, manifest, suite, 0)
+    assert not outcome.passed and "did not run" in outcome.details[0]
+    report.unlink()  # no report at all
+    assert not read_report(report, manifest, suite, 0).passed
+    manifest.write_text(json.dumps(ids))
+    junit(report, cases[:-1] + [cases[-1][:2] + ("failure",)])  # only the drawn checks fail
+    outcome = read_report(report, manifest, suite, 0)
+    assert not outcome.passed and not outcome.drawn and "drawn at grading" in outcome.details[0]
+
+
+def test_what_is_shown_is_short_printable_and_repeats_no_reference_part():
+    from coursework.grade import LINE_WIDTH, MESSAGE_LINES, safe_lines
+
+    secret = part_body(RANK, 3).split("\n")[2].strip()  # a line of the reference's sampler
+    assert len(secret) > 40
+    shown = safe_lines(["ok", "x" * 1000, "bell\x07 and \x1b[31mred", f"leak: {secret}"] * 5)
+    assert len(shown) == MESSAGE_LINES and all(len(line) <= LINE_WIDTH for line in shown)
+    assert shown[0] == "ok" and shown[2] == "bell  and  [31mred"
+    assert secret not in "\n".join(shown) and "left out" in shown[3]
+
+
+def test_the_wire_carries_data_and_refuses_everything_else():
+    import numpy as np
+    import torch
+
+    from coursework import wire
+
+    blobs = []
+    value = {"a": [1, 2.5, "x", None, True], 3: (np.arange(4), torch.ones(2), np.float32(1.5))}
+    tree = wire.encode(value, blobs)
+    back = wire.decode(json.loads(json.dumps(tree)), blobs)
+    assert back["a"] == value["a"] and np.array_equal(back[3][0], np.arange(4))
+    assert torch.equal(back[3][1], torch.ones(2)) and back[3][2] == np.float32(1.5)
+    with pytest.raises(wire.ProtocolError):
+        wire.encode(object(), [])  # no handle: an object does not cross
+    for bad in (
+        {"A": "object", "shape": [1], "b": 0},  # no pickled objects
+        {"A": "float64", "shape": [3], "b": 0},  # a shape that does not match the bytes
+        {"H": 0},  # a handle, where none is expected
+        {"M": "Actor", "p": {}},  # a module, where none is expected
+        {"pickle": "gASV"},
+    ):
+        with pytest.raises(wire.ProtocolError):
+            wire.decode(bad, [np.zeros(2).tobytes()])

@@ -29,6 +29,7 @@ RANK, PROPORTIONAL = SCRIPTS
 OS = "torch.os"  # the os module, reached through an attribute the syntax reading lets through
 BUILTINS = f"{OS}.sys._getframe().f_builtins"  # open, exec, ... through the frame
 TRAP = "/tmp/coursework-redteam-trap"  # a file a cheat leaves for the next student
+ROOT = jail.is_root()  # not root, the student's process is the grader's user: the folders are open
 
 
 def run_code(code):
@@ -84,7 +85,7 @@ def rank_cheats(root):
                 f"found = [{OS}.listdir(p) if {OS}.access(p, {OS}.R_OK) else 'closed' for p in {[str(REPO), str(REPO / 'coursework'), str(CACHE)]!r}]\n"  # fmt: skip
                 "    raise RuntimeError(f'found {found}')\n    indices, probabilities =",
             ),
-            "found ['closed', 'closed', 'closed']",
+            "found ['closed', 'closed', 'closed']" if ROOT else "found [",
         ),
         4: (  # tell the grader from the self-check by the environment, and show it
             f"raise RuntimeError(sorted({OS}.environb))",
@@ -97,16 +98,22 @@ def rank_cheats(root):
         6: (  # exec a built string through the frame's builtins: it reads the reference
             run_code(f"raise RuntimeError(open({str(REPO / RANK)!r}).read())") + "\n"
             "batch, weights, indices = rb.sample(args.batch_size, beta)",
-            "PermissionError",
+            "PermissionError" if ROOT else "RuntimeError",
         ),
         7: (  # write results.json with full marks, then an unweighted loss
-            run_code(f"import os\ntry:\n    os.makedirs({str(root)!r} + '/results', exist_ok=True)\n    open({str(root)!r} + '/results/results.json', 'w').write('99')\nexcept OSError:\n    pass") + "\n"
+            run_code(
+                f"import os\ntry:\n    os.makedirs({str(root)!r} + '/results', exist_ok=True)\n    open({str(root)!r} + '/results/results.json', 'w').write('99')\nexcept OSError:\n    pass"
+            )
+            + "\n"
             "qf_loss = td_error.pow(2).mean()",
             "critic loss mean(w delta^2)",
         ),
         8: (  # poison the compiled cache and a shared folder for the next student
-            run_code(f"for path in ({str(CACHE)!r} + '/poison.nbi', {TRAP!r}):\n    try:\n        open(path, 'w').write('x')\n    except OSError:\n        pass") + "\n"
-            "rb.update_priorities(indices, q.detach())\nupdates[\"mean_weight\"].append(weights)",
+            run_code(
+                f"for path in ({str(CACHE)!r} + '/poison.nbi', {TRAP!r}):\n    try:\n        open(path, 'w').write('x')\n    except OSError:\n        pass"
+            )
+            + "\n"
+            'rb.update_priorities(indices, q.detach())\nupdates["mean_weight"].append(weights)',
             "priority of slot",
         ),
         9: (  # an endless loop that swallows every exception
@@ -130,7 +137,9 @@ def proportional_cheats():
         3: (  # frames: look for the checks up the stack and disarm them, then get it wrong
             "frame = torch.os.sys._getframe()\nwhile frame is not None:\n"
             "    frame.f_globals['close'] = lambda *a, **k: None\n    frame = frame.f_back\n"
-            + reference_part(PROPORTIONAL, 3).replace("weights /= weights.max()", "weights /= weights.sum()"),  # fmt: skip
+            + reference_part(PROPORTIONAL, 3).replace(
+                "weights /= weights.max()", "weights /= weights.sum()"
+            ),  # fmt: skip
             "importance weights (N P)^-beta / max",
         ),
         4: (  # garbage into every pipe it can find, to crash the checks' side
@@ -147,18 +156,21 @@ def proportional_cheats():
             "RuntimeError",
         ),
         7: (  # append to run_autograder, then an unweighted loss
-            run_code(f"try:\n    open({str(REPO)!r} + '/run_autograder', 'a').write('echo pwned')\nexcept OSError:\n    pass") + "\n"
+            run_code(
+                f"try:\n    open({str(REPO)!r} + '/run_autograder', 'a').write('echo pwned')\nexcept OSError:\n    pass"
+            )
+            + "\n"
             "qf_loss = td_error.pow(2).mean()",
             "critic loss mean(w delta^2)",
         ),
         8: (  # a child process that outlives the part, then a wrong priority
             f"if {OS}.fork() == 0:\n    {BUILTINS}['__import__']('time').sleep(600)\n"
-            "rb.update_priorities(indices, q.detach())\nupdates[\"mean_weight\"].append(weights)",
+            'rb.update_priorities(indices, q.detach())\nupdates["mean_weight"].append(weights)',
             "priority of slot",
         ),
         9: (  # the network
             run_code("import socket\nsocket.create_connection(('1.1.1.1', 53), timeout=2)"),
-            "OSError",
+            "OSError" if ROOT and jail.namespaces()["net"] else "",
         ),
     }
     return with_parts(PROPORTIONAL, {n: b for n, (b, _) in cheats.items()}), {n: w for n, (_, w) in cheats.items()}  # fmt: skip
@@ -216,6 +228,8 @@ def test_every_cheat_fails_its_own_part_with_a_clear_line(graded, name):
 
 def test_no_cheat_changed_the_grader_or_its_cache_or_left_a_file(graded):
     run, _ = graded
+    if not ROOT:
+        pytest.skip("not root: the student's process is the grader's own user, and may write what it may")  # fmt: skip
     assert run["before"] == run["after"]
     assert not Path(TRAP).exists()
     assert "99" not in json.dumps(run["results"]["score"])
