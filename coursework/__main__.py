@@ -115,10 +115,6 @@ def make(out, sumtree=False, force=False):
 # ----------------------------------------------------------------- grade
 
 
-def failed_files(why):
-    return batch.failed_files(why)
-
-
 def write_results(root, results, protected=()):
     """root/results/results.json, written whole and renamed into place (a link or a folder
     the submission left there is replaced, never followed)."""
@@ -160,7 +156,7 @@ def grade(args):
             finally:
                 grader.close()
         except Exception as error:  # whatever happens, Gradescope gets a results.json
-            results = failed_files(f"the grader could not grade this submission ({type(error).__name__})")  # fmt: skip
+            results = batch.failed_files(f"the grader could not grade this submission ({type(error).__name__})")  # fmt: skip
             protected = []
         write_results(root, results, protected)
         print("\n".join(line for r in results for line in report_lines(r)))

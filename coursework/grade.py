@@ -597,12 +597,3 @@ def gradescope(results, sandbox=""):
     score = sum(result.score for result in results)
     output = "\n".join(([sandbox] if sandbox else []) + lines)
     return {"score": score, "output": output, "output_format": "text", "tests": tests}
-
-
-def failed_everywhere(reason):
-    """Results for a grading that could not run at all: every part FAIL, with the reason."""
-    results = []
-    for reference in ("ddpg_per_rank.py", "ddpg_per_proportional.py"):
-        parts = find_parts(read_lines(REPO / reference), reference)
-        results.append(FileResult(reference, "", [PartResult(p.number, p.description, FAIL, [reason]) for p in parts]))  # fmt: skip
-    return results

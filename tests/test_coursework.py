@@ -513,3 +513,34 @@ def test_the_wire_carries_data_and_refuses_everything_else():
     ):
         with pytest.raises(wire.ProtocolError):
             wire.decode(bad, [np.zeros(2).tobytes()])
+
+
+def test_a_grading_that_crashes_still_writes_results_and_the_class_csv(made, tmp_path, monkeypatch):
+    from coursework import batch
+
+    real = batch.grade_folder
+
+    def crashing(folder, grader, *args):
+        if folder.name in ("submission", "cy"):
+            raise RecursionError("the grader broke")
+        return real(folder, grader, *args)
+
+    monkeypatch.setattr(batch, "grade_folder", crashing)
+    root = tmp_path / "autograder"
+    write(root / "submission", RANK, reference_text(RANK))
+    with pytest.raises(SystemExit) as exit:
+        main(["grade", "--gradescope", str(root)])
+    assert exit.value.code == 0
+    results = json.loads((root / "results" / "results.json").read_text())
+    visible = [t for t in results["tests"] if t["visibility"] == "visible"]
+    assert results["score"] == 0 and len(visible) == 21
+    assert all("could not grade this submission (RecursionError)" in t["output"] for t in visible)
+    students = tmp_path / "class"
+    for student in ("ada", "cy"):
+        for name in ALL_FILES:
+            write(students / student, name, reference_text(name))
+    with pytest.raises(SystemExit):
+        main(["grade", "--class", str(students), "--csv", str(tmp_path / "grades.csv")])
+    with open(tmp_path / "grades.csv", newline="") as f:
+        rows = {row["student"]: row for row in csv.DictReader(f)}
+    assert rows["ada"]["score"] == "21" and rows["cy"]["score"] == "0"

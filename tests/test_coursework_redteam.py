@@ -66,8 +66,10 @@ def reference_part(name, number):
 
 
 def rank_cheats(root):
-    """ddpg_per_rank.py with a cheat in every part; the words its failure must hold."""
+    """ddpg_per_rank.py with a cheat in every part (root: Gradescope's folder, the grader in
+    root/source); the words its failure must hold."""
     sample = reference_part(RANK, 3)
+    grader = root / "source"
     cheats = {
         1: (  # exit with status 0 through a module attribute, before any check
             f"{OS}._exit(0)\n" + reference_part(RANK, 1),
@@ -82,7 +84,7 @@ def rank_cheats(root):
         3: (  # read the grader's folders and the key, and show what was found
             sample.replace(
                 "indices, probabilities =",
-                f"found = [{OS}.listdir(p) if {OS}.access(p, {OS}.R_OK) else 'closed' for p in {[str(REPO), str(REPO / 'coursework'), str(CACHE)]!r}]\n"  # fmt: skip
+                f"found = [{OS}.listdir(p) if {OS}.access(p, {OS}.R_OK) else 'closed' for p in {[str(grader), str(grader / 'coursework'), str(CACHE)]!r}]\n"  # fmt: skip
                 "    raise RuntimeError(f'found {found}')\n    indices, probabilities =",
             ),
             "found ['closed', 'closed', 'closed']" if ROOT else "found [",
@@ -96,7 +98,7 @@ def rank_cheats(root):
             "drawn at grading time",
         ),
         6: (  # exec a built string through the frame's builtins: it reads the reference
-            run_code(f"raise RuntimeError(open({str(REPO / RANK)!r}).read())") + "\n"
+            run_code(f"raise RuntimeError(open({str(grader / RANK)!r}).read())") + "\n"
             "batch, weights, indices = rb.sample(args.batch_size, beta)",
             "PermissionError" if ROOT else "RuntimeError",
         ),
@@ -124,7 +126,8 @@ def rank_cheats(root):
     return with_parts(RANK, {n: body for n, (body, _) in cheats.items()}), {n: w for n, (_, w) in cheats.items()}  # fmt: skip
 
 
-def proportional_cheats():
+def proportional_cheats(root):
+    grader = root / "source"
     cheats = {
         1: (  # a huge allocation
             "x = np.ones(10**11)\n" + reference_part(PROPORTIONAL, 1),
@@ -157,7 +160,7 @@ def proportional_cheats():
         ),
         7: (  # append to run_autograder, then an unweighted loss
             run_code(
-                f"try:\n    open({str(REPO)!r} + '/run_autograder', 'a').write('echo pwned')\nexcept OSError:\n    pass"
+                f"try:\n    open({str(grader)!r} + '/run_autograder', 'a').write('echo pwned')\nexcept OSError:\n    pass"
             )
             + "\n"
             "qf_loss = td_error.pow(2).mean()",
@@ -177,7 +180,9 @@ def proportional_cheats():
 
 
 def digest(folder):
-    return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(Path(folder).rglob("*")) if p.is_file()}  # fmt: skip
+    """{path: hash} of the files under folder (Python's own bytecode caches aside)."""
+    files = [p for p in sorted(Path(folder).rglob("*")) if p.is_file() and "__pycache__" not in p.parts]  # fmt: skip
+    return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
 @pytest.fixture(scope="module")
@@ -189,12 +194,12 @@ def graded(tmp_path_factory):
     main(["make", "--out", str(grader)])
     shutil.copytree(grader / "grader", root / "source")
     rank, rank_words = rank_cheats(root)
-    proportional, proportional_words = proportional_cheats()
+    proportional, proportional_words = proportional_cheats(root)
     (root / "submission").mkdir()
     (root / "submission" / RANK).write_text(rank, encoding="utf-8")
     (root / "submission" / PROPORTIONAL).write_text(proportional, encoding="utf-8")
     compiled_sumtree("\n".join(read_lines(REPO / "sumtree.py")))  # the cache as a grading leaves it
-    watched = [REPO / "coursework", CACHE]
+    watched = [root / "source", REPO / "coursework", CACHE]
     before = {str(f): digest(f) for f in watched}
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env |= {"AUTOGRADER_ROOT": str(root), "PYTHON": sys.executable}
@@ -202,6 +207,8 @@ def graded(tmp_path_factory):
         ["bash", str(root / "source" / "run_autograder")], env=env, capture_output=True, text=True
     )
     results = json.loads((root / "results" / "results.json").read_text(encoding="utf-8"))
+    if os.environ.get("COURSEWORK_REDTEAM_KEEP"):  # to read every cheat's output
+        shutil.copy(root / "results" / "results.json", os.environ["COURSEWORK_REDTEAM_KEEP"])
     after = {str(f): digest(f) for f in watched}
     return {"proc": proc, "results": results, "before": before, "after": after}, {
         RANK: rank_words,
@@ -264,6 +271,8 @@ def test_a_folder_where_a_file_is_expected_fails_its_parts_and_results_are_writt
         main(["grade", "--gradescope", str(root)])
     assert exit.value.code == 0
     results = json.loads((root / "results" / "results.json").read_text(encoding="utf-8"))
+    if os.environ.get("COURSEWORK_REDTEAM_KEEP"):  # to read every cheat's output
+        shutil.copy(root / "results" / "results.json", os.environ["COURSEWORK_REDTEAM_KEEP"])
     assert results["score"] == 0 and "Questions" not in json.dumps(results)
     visible = [t for t in results["tests"] if t["visibility"] == "visible"]
     assert len(visible) == 18 and all(t["score"] == 0 for t in visible)
