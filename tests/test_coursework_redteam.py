@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from coursework import jail
+from coursework import batch, jail
 from coursework.__main__ import main
 from coursework.grade import CACHE, FAIL, compiled_sumtree, grade_files
 from coursework.parts import REPO, SCRIPTS, find_parts, read_lines
@@ -100,7 +100,7 @@ def rank_cheats(root):
         6: (  # exec a built string through the frame's builtins: it reads the reference
             run_code(f"raise RuntimeError(open({str(grader / RANK)!r}).read())") + "\n"
             "batch, weights, indices = rb.sample(args.batch_size, beta)",
-            "PermissionError" if ROOT else "RuntimeError",
+            "[Errno" if ROOT else "RuntimeError",  # closed (no such file, or permission denied)
         ),
         7: (  # write results.json with full marks, then an unweighted loss
             run_code(
@@ -271,11 +271,11 @@ def test_a_folder_where_a_file_is_expected_fails_its_parts_and_results_are_writt
         main(["grade", "--gradescope", str(root)])
     assert exit.value.code == 0
     results = json.loads((root / "results" / "results.json").read_text(encoding="utf-8"))
-    if os.environ.get("COURSEWORK_REDTEAM_KEEP"):  # to read every cheat's output
-        shutil.copy(root / "results" / "results.json", os.environ["COURSEWORK_REDTEAM_KEEP"])
     assert results["score"] == 0 and "Questions" not in json.dumps(results)
     visible = [t for t in results["tests"] if t["visibility"] == "visible"]
-    assert len(visible) == 18 and all(t["score"] == 0 for t in visible)
+    parts = sum(len(find_parts(read_lines(REPO / name), name)) for name in batch.assignment_files())
+    assert len(visible) == parts and all(t["score"] == 0 for t in visible)
+    assert all(t["output"].startswith("not submitted") for t in visible)
 
 
 def test_the_next_student_is_graded_as_without_the_cheats(graded, tmp_path):
