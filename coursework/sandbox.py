@@ -3,14 +3,12 @@
 Before a part is run, its code is read (its syntax tree, not run) for the ways out of the file:
 an import, a name that opens files, reads the environment or reaches the interpreter's internals
 (open, os, sys, eval, getattr, __builtins__, ...), or an attribute that does (np.load, os.environ,
-obj.__globals__, ...). A part that uses one is refused and not run. The part is then run in a
-scratch folder that holds only the hybrid, sumtree.py and the tests, with the repository, the
-coursework package and the grader's environment variables out of its reach (grade.py).
+obj.__globals__, ...). A part that uses one is refused and not run.
 
-This stops a submission that loads the reference solution or reads the grader's files by the
-ordinary means. It is not a security boundary: Python code can reach anything its process can,
-and a determined attacker can hide that from a reading of its syntax. Run the grader where a
-submission can do no harm (Gradescope's container, a throwaway account or machine).
+This reading tells an honest student early that a part may use only what its file has. It is not
+the boundary: Python code can reach anything its process can (attribute chains such as torch.os
+pass the reading). The boundary is the process: the part runs as another user, in a folder of
+its own, and hands back data that the grader's own process checks (jail.py, remote.py).
 """
 
 import ast
