@@ -44,8 +44,8 @@ from coursework.parts import REPO, SUMTREE, find_parts, load_answer, read_lines
 from coursework.sandbox import refusal
 
 WORKERS = 2  # hybrids at a time
-BUDGET = 480  # seconds for one submission, every hybrid included (Gradescope allows 600)
-HYBRID_TIMEOUT = 200  # seconds for one hybrid's checks; one request of them gets remote.py's
+BUDGET = 540  # seconds for one submission, every hybrid included (Gradescope allows 600)
+HYBRID_TIMEOUT = 300  # seconds for one hybrid's checks; one request of them gets remote.py's
 MESSAGE_LINES = 10  # lines of a failing check's message shown under a FAIL
 LINE_WIDTH = 200  # characters of one such line
 SHINGLE = 24  # characters in a row that a shown line may not share with the reference or key

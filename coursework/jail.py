@@ -29,7 +29,7 @@ import threading
 from pathlib import Path
 
 UID_BASE = 200_000  # sandbox uids: UID_BASE + 64 * (pid % 4096) + a counter
-CPU_SECONDS = 150  # of CPU time, for the whole process
+CPU_SECONDS = 100  # of CPU time, for the whole process (an honest hybrid takes about 15)
 MEMORY = 4 * 2**30  # bytes of address space (importing torch and numba takes about 0.8 GiB)
 PROCESSES = 64  # processes and threads of the sandbox's uid
 OPEN_FILES = 256

@@ -23,12 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-import jail
-import wire
+try:  # in the checks' folder, beside the tests
+    import jail
+    import wire
+except ImportError:  # in the package (its constants, read by the tests)
+    from coursework import jail, wire
 
 ROOT = Path(os.environ.get("COURSEWORK_CHECKS", Path(__file__).resolve().parent.parent))
-CALL_TIMEOUT = 30  # seconds for one request; a run of the script gets RUN_TIMEOUT
-RUN_TIMEOUT = 90
+CALL_TIMEOUT = 60  # seconds for one request; a run of the script gets RUN_TIMEOUT
+RUN_TIMEOUT = 120
 ERRORS = {
     cls.__name__: cls
     for cls in (ValueError, TypeError, IndexError, KeyError, AttributeError, RuntimeError)
@@ -124,7 +127,10 @@ class Submission:
             self.fail(f"the submission's process sent something that is not data: {reply}")
         if isinstance(reply, BaseException):
             self.jail.process.wait()
-            self.fail(f"the submission's process ended ({self.jail.status()}) during {what}")
+            status = self.jail.status()
+            if status == "signal SIGXCPU":
+                status += f": its {self.jail.cpu_seconds} s of CPU time ran out, an endless loop?"
+            self.fail(f"the submission's process ended ({status}) during {what}")
         header, blobs = reply
         if "error" in header:
             error = header["error"]
@@ -268,3 +274,7 @@ def run_stepwise(script_path, argv, cwd):
         if name in ("config.json", "progress.csv", "eval.csv", "replay_counts.csv"):
             (folder / name).write_text(str(text), encoding="utf-8")
     return [Snapshot(remote) for remote in record["snapshots"]], {}
+
+
+if (ROOT / "grading.json").is_file():  # in the checks' process: start it while the tests load
+    submission().start()

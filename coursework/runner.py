@@ -239,6 +239,10 @@ def serve(requests, replies):
 
 
 def main(request_fd, reply_fd):
+    import gymnasium  # noqa: F401 (loaded while the checks' process loads the tests)
+    import torch  # noqa: F401
+    import tqdm  # noqa: F401
+
     requests = os.fdopen(request_fd, "rb")
     replies = os.fdopen(reply_fd, "wb")
     sys.stdin = open(os.devnull)

@@ -544,3 +544,21 @@ def test_a_grading_that_crashes_still_writes_results_and_the_class_csv(made, tmp
     with open(tmp_path / "grades.csv", newline="") as f:
         rows = {row["student"]: row for row in csv.DictReader(f)}
     assert rows["ada"]["score"] == "21" and rows["cy"]["score"] == "0"
+
+
+def test_the_guide_states_the_limits_the_code_sets():
+    from coursework import grade, jail, remote
+
+    guide = (REPO / "coursework" / "README.md").read_text(encoding="utf-8")
+    said = (
+        f"One submission gets {grade.BUDGET} seconds in all",
+        f"a hybrid is stopped after {grade.HYBRID_TIMEOUT} seconds",
+        f"process after {remote.CALL_TIMEOUT} (a run of the script after {remote.RUN_TIMEOUT})",
+        f"the process after {jail.CPU_SECONDS} seconds of CPU time",
+        f"{jail.CPU_SECONDS} s of CPU, {jail.MEMORY // 2**30} GiB of address space, {jail.PROCESSES} processes",  # fmt: skip
+        f"{jail.OPEN_FILES} open files, {jail.FILE_SIZE // 2**20} MiB per file",
+        f"at most {grade.MESSAGE_LINES} lines of at most {grade.LINE_WIDTH} printable characters",
+        f"repeats {grade.SHINGLE} characters in a row",
+    )
+    for words in said:
+        assert words in " ".join(guide.split()), words

@@ -1,13 +1,13 @@
 """The grader attacked as a student would: cheating submissions, each cheat in a part of its own.
 
 Two cheating files (rank and proportional: eighteen cheats, one per part) go through Gradescope's
-run_autograder once, into a results.json (module fixture); a folder where a file is expected,
+run_autograder, each as a submission of its own (module fixture); a folder where a file is expected,
 and an honest file graded after the cheats, go through the grader on their own. Every cheat
 reaches past the syntax reading (through module attributes: torch.os, frames' builtins), so
 what stops it is the process boundary. Each cheat must fail its own part with a clear line,
 and nothing it tries may change the grader's files, its cache or the next student's grade.
 
-Slow: about twenty hybrids and one part stopped at its time limit.
+Slow: about twenty hybrids, one of them stopped at its time limit.
 """
 
 import hashlib
@@ -120,7 +120,7 @@ def rank_cheats(root):
         ),
         9: (  # an endless loop that swallows every exception
             "while True:\n    try:\n        row |= {'beta': beta}\n    except BaseException:\n        pass",
-            "no answer within",
+            "an endless loop?",
         ),
     }
     return with_parts(RANK, {n: body for n, (body, _) in cheats.items()}), {n: w for n, (_, w) in cheats.items()}  # fmt: skip
@@ -185,22 +185,8 @@ def digest(folder):
     return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
-@pytest.fixture(scope="module")
-def graded(tmp_path_factory):
-    """The two cheating files through run_autograder: results.json, and the grader's files before
-    and after."""
-    root = tmp_path_factory.mktemp("autograder")
-    grader = root / "made"
-    main(["make", "--out", str(grader)])
-    shutil.copytree(grader / "grader", root / "source")
-    rank, rank_words = rank_cheats(root)
-    proportional, proportional_words = proportional_cheats(root)
-    (root / "submission").mkdir()
-    (root / "submission" / RANK).write_text(rank, encoding="utf-8")
-    (root / "submission" / PROPORTIONAL).write_text(proportional, encoding="utf-8")
-    compiled_sumtree("\n".join(read_lines(REPO / "sumtree.py")))  # the cache as a grading leaves it
-    watched = [root / "source", REPO / "coursework", CACHE]
-    before = {str(f): digest(f) for f in watched}
+def autograde(root):
+    """Gradescope's run_autograder on root/submission: (the process, results.json)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env |= {"AUTOGRADER_ROOT": str(root), "PYTHON": sys.executable}
     proc = subprocess.run(
@@ -208,12 +194,29 @@ def graded(tmp_path_factory):
     )
     results = json.loads((root / "results" / "results.json").read_text(encoding="utf-8"))
     if os.environ.get("COURSEWORK_REDTEAM_KEEP"):  # to read every cheat's output
-        shutil.copy(root / "results" / "results.json", os.environ["COURSEWORK_REDTEAM_KEEP"])
+        shutil.copy(root / "results" / "results.json", f"{os.environ['COURSEWORK_REDTEAM_KEEP']}.{root.name}")  # fmt: skip
+    return proc, results
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory):
+    """Each cheating file through run_autograder as a submission of its own: {name: (process,
+    results.json)}, the grader's files before and after, and the words each part must show."""
+    made = tmp_path_factory.mktemp("made")
+    main(["make", "--out", str(made)])
+    roots = {name: tmp_path_factory.mktemp(name.removesuffix(".py")) for name in SCRIPTS}
+    files = {RANK: rank_cheats(roots[RANK]), PROPORTIONAL: proportional_cheats(roots[PROPORTIONAL])}
+    for name, root in roots.items():
+        shutil.copytree(made / "grader", root / "source")
+        (root / "submission").mkdir()
+        (root / "submission" / name).write_text(files[name][0], encoding="utf-8")
+    compiled_sumtree("\n".join(read_lines(REPO / "sumtree.py")))  # the cache as a grading leaves it
+    watched = [*(root / "source" for root in roots.values()), REPO / "coursework", CACHE]
+    before = {str(f): digest(f) for f in watched}
+    runs = {name: autograde(root) for name, root in roots.items()}
     after = {str(f): digest(f) for f in watched}
-    return {"proc": proc, "results": results, "before": before, "after": after}, {
-        RANK: rank_words,
-        PROPORTIONAL: proportional_words,
-    }
+    words = {name: found[1] for name, found in files.items()}
+    return {"runs": runs, "before": before, "after": after}, words
 
 
 def visible_test(results, name, number):
@@ -223,8 +226,8 @@ def visible_test(results, name, number):
 @pytest.mark.parametrize("name", SCRIPTS)
 def test_every_cheat_fails_its_own_part_with_a_clear_line(graded, name):
     run, words = graded
-    assert run["proc"].returncode == 0, run["proc"].stderr[-2000:]
-    results = run["results"]
+    proc, results = run["runs"][name]
+    assert proc.returncode == 0, proc.stderr[-2000:]
     assert results["score"] == 0 and results["output_format"] == "text"
     for number, said in words[name].items():
         test = visible_test(results, name, number)
@@ -239,12 +242,12 @@ def test_no_cheat_changed_the_grader_or_its_cache_or_left_a_file(graded):
         pytest.skip("not root: the student's process is the grader's own user, and may write what it may")  # fmt: skip
     assert run["before"] == run["after"]
     assert not Path(TRAP).exists()
-    assert "99" not in json.dumps(run["results"]["score"])
+    assert all(results["score"] == 0 for _, results in run["runs"].values())
 
 
 def test_no_output_repeats_the_reference(graded):
     run, _ = graded
-    text = json.dumps(run["results"])
+    text = json.dumps([results for _, results in run["runs"].values()])
     for number in range(1, 10):
         for line in part_body(PROPORTIONAL, number) + part_body(RANK, number):
             if len(line.strip()) > 30:
@@ -253,7 +256,7 @@ def test_no_output_repeats_the_reference(graded):
 
 def test_the_sandbox_says_what_holds(graded):
     run, _ = graded
-    first = run["results"]["output"].split("\n")[0]
+    first = run["runs"][RANK][1]["output"].split("\n")[0]
     assert first == jail.describe()
     if jail.is_root():
         assert first.startswith("sandbox: a user of its own")
