@@ -13,6 +13,7 @@ KEY_TEXT; its placeholders take the measured tables.
 
 import contextlib
 import io
+import os
 import re
 import shutil
 import subprocess
@@ -21,7 +22,7 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from coursework.grade import keep_compiled, place_sumtree
+from coursework.grade import STAMP, compiled_sumtree
 from coursework.parts import REPO, SUMTREE, BadFile
 
 HERE = Path(__file__).resolve().parent
@@ -76,7 +77,12 @@ def run_snippet(code, folder):
 
 def with_sumtree(folder):
     """folder with the reference sumtree.py (numba's compiled loops from the grader's cache)."""
-    return place_sumtree(folder, (REPO / SUMTREE).read_text(encoding="utf-8"))
+    text = (REPO / SUMTREE).read_text(encoding="utf-8")
+    (folder / SUMTREE).write_text(text, encoding="utf-8")
+    os.utime(folder / SUMTREE, (STAMP, STAMP))
+    for name, (data, _) in compiled_sumtree(text).items():
+        (folder / name).parent.mkdir(exist_ok=True)
+        (folder / name).write_bytes(data)
 
 
 def reference_folder(root):
@@ -120,12 +126,11 @@ def summaries(root):
 def write_key(out, quick=False):
     with tempfile.TemporaryDirectory(prefix="key-") as scratch:
         root = Path(scratch)
-        cache = reference_folder(root)
+        reference_folder(root)
         values = {
             "q1": run_snippet(sheet_block("<!-- question 1 -->"), root),
             "q4": run_snippet(sheet_block("<!-- question 4 -->"), root),
         }
-        keep_compiled(root, cache)
         if not quick:
             runs = summaries(root)
             values |= {f"run_{i}": runs[name] for i, name in enumerate(RUNS)}
