@@ -27,11 +27,14 @@ Choices shared by the three scripts (the README explains each one):
 """
 
 import argparse
+import contextlib
 import copy
 import csv
 import dataclasses
 import json
+import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -39,12 +42,19 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-import gymnasium as gym
-import numpy as np
-import torch
-import torch.nn as nn
-import torch.nn.functional as F
-from tqdm import tqdm
+if __name__ == "__main__":  # SIGTERM, like Ctrl-C, ends the slow imports below with one line
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+try:
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    import torch.nn as nn
+    import torch.nn.functional as F
+    from tqdm import tqdm
+
+except KeyboardInterrupt:
+    print("interrupted", file=sys.stderr)
+    sys.exit(130)
 
 
 def arg(default, help):
@@ -78,7 +88,7 @@ class Args:
     save_model: bool = arg(False, "save the actor and critic to model.pt at the end")
     cuda: bool = arg(False, "train on the GPU if one is available")
     torch_deterministic: bool = arg(True, "torch.use_deterministic_algorithms: same seed, same run")
-    threads: int = arg(1, "torch CPU threads (see the README's speed section)")
+    threads: int = arg(1, "torch CPU threads, at most the CPUs this process may use")
     runs_dir: str = arg("runs", "folder that receives the run folder")
 
 
@@ -86,6 +96,11 @@ def bad_input(message):
     """One line on stderr and exit code 2, the convention of argparse."""
     print(f"{os.path.basename(sys.argv[0])}: error: {message}", file=sys.stderr)
     sys.exit(2)
+
+
+def cpus():
+    """How many CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -107,6 +122,7 @@ def parse_args(argv=None) -> Args:
             parser.add_argument(flag, type=f.type, default=f.default, help=f.metadata["help"])
     args = Args(**vars(parser.parse_args(argv)))
     checks = [
+        (0 <= args.seed < 2**64, "--seed must lie in [0, 2^64)"),
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
         (args.batch_size >= 1, "--batch-size must be >= 1"),
         (args.buffer_size >= args.batch_size, "--buffer-size must be >= --batch-size"),
@@ -114,24 +130,34 @@ def parse_args(argv=None) -> Args:
         (args.random_steps >= 0, "--random-steps must be >= 0"),
         (0 <= args.gamma <= 1, "--gamma must lie in [0, 1]"),
         (0 < args.tau <= 1, "--tau must lie in (0, 1]"),
-        (args.actor_lr > 0 and args.critic_lr > 0, "learning rates must be > 0"),
-        (args.critic_l2 >= 0, "--critic-l2 must be >= 0"),
+        (
+            0 < args.actor_lr < math.inf and 0 < args.critic_lr < math.inf,
+            "learning rates must be finite and > 0",
+        ),
+        (0 <= args.critic_l2 < math.inf, "--critic-l2 must be finite and >= 0"),
         (args.hidden_1 >= 1 and args.hidden_2 >= 1, "--hidden-1 and --hidden-2 must be >= 1"),
         (args.critic_action_layer in (1, 2), "--critic-action-layer must be 1 or 2"),
-        (args.output_init > 0, "--output-init must be > 0"),
-        (0 < args.ou_theta <= 1 and args.ou_sigma >= 0, "--ou-theta in (0, 1], --ou-sigma >= 0"),
+        (0 < args.output_init < math.inf, "--output-init must be finite and > 0"),
+        (
+            0 < args.ou_theta <= 1 and 0 <= args.ou_sigma < math.inf,
+            "--ou-theta must lie in (0, 1], --ou-sigma be finite and >= 0",
+        ),
         (args.eval_every >= 1 and args.eval_episodes >= 1, "evaluation settings must be >= 1"),
-        (args.threads >= 1, "--threads must be >= 1"),
+        (
+            1 <= args.threads <= cpus(),
+            f"--threads must lie in [1, {cpus()}], the CPUs this process may use",
+        ),
     ]
     for ok, message in checks:
-        if not ok:  # also false for NaN
+        if not ok:  # every comparison is false for NaN; a bound of math.inf refuses inf
             bad_input(message)
     return args
 
 
 def make_env(env_id, seed, video_folder=None, video_every=1):
     """A seeded environment; with video_folder, every video_every-th episode is recorded."""
-    env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
+    # Only a recorded environment is asked for frames: some environments take no render_mode.
+    env = gym.make(env_id, **({"render_mode": "rgb_array"} if video_folder else {}))
     env.reset(seed=seed)  # seeds the episodes to come; later resets continue its generator
     if video_folder:
         trigger = lambda episode: episode % video_every == 0  # noqa: E731
@@ -140,20 +166,63 @@ def make_env(env_id, seed, video_folder=None, video_every=1):
     return env
 
 
-def check_env(env_id):
-    """Exit with one line if DDPG cannot run on env_id: before any output is written."""
-    try:
-        env = gym.make(env_id)
-    except (gym.error.Error, ImportError) as error:
-        bad_input(f"--env-id {env_id}: {str(error).splitlines()[0]}")
+def check_env(args):
+    """Exit with one line unless DDPG can run on --env-id: made as the run makes it, reset and
+    stepped once, with the shapes its spaces declare. Returns the observation and action sizes."""
+    name = f"--env-id {args.env_id}"
+    try:  # an environment is someone else's code: any error it raises is one line
+        env = gym.make(args.env_id, **({"render_mode": "rgb_array"} if args.capture_video else {}))
+    except Exception as error:
+        bad_input(f"{name}: {first_line(error)}")
     action_space, observation_space = env.action_space, env.observation_space
-    env.close()
     if not isinstance(action_space, gym.spaces.Box) or len(action_space.shape) != 1:
-        bad_input(f"--env-id {env_id}: DDPG needs a 1-D Box action space, got {action_space}")
+        bad_input(f"{name}: DDPG needs a 1-D Box action space, got {action_space}")
+    if action_space.shape[0] == 0:
+        bad_input(f"{name}: the action space is empty")
     if not np.all(np.isfinite(action_space.low) & np.isfinite(action_space.high)):
-        bad_input(f"--env-id {env_id}: the action space must be bounded, got {action_space}")
+        bad_input(f"{name}: the action space must be bounded, got {action_space}")
     if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
-        bad_input(f"--env-id {env_id}: needs a 1-D Box observation space")
+        bad_input(f"{name}: needs a 1-D Box observation space")
+    try:
+        observations = [env.reset(seed=args.seed)[0]]
+        observations.append(env.step((action_space.low + action_space.high) / 2)[0])
+        if args.capture_video and np.ndim(env.render()) != 3:
+            bad_input(f"{name}: render() gives no image to record (--capture-video)")
+    except Exception as error:
+        bad_input(f"{name}: {first_line(error)}")
+    finally:
+        env.close()
+    for when, obs in zip(["reset", "step"], observations):
+        if np.shape(obs) != observation_space.shape:
+            bad_input(
+                f"{name}: {when} gives observations of shape {np.shape(obs)}, "
+                f"its observation space {observation_space.shape}"
+            )
+    return observation_space.shape[0], action_space.shape[0]
+
+
+def first_line(error):
+    """An exception as one line: its type and the first line of its message."""
+    message = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {message[0]}" if message else type(error).__name__
+
+
+def check_memory(args, obs_dim, action_dim):
+    """Exit with one line unless the replay buffer and the networks fit in this machine's memory."""
+    # A slot: the transition in float32, two int64 counters, at most five float64 of priorities.
+    slot = 4 * (2 * obs_dim + action_dim + 2) + 8 * 2 + 8 * 5
+    layers = [(obs_dim + action_dim, args.hidden_1), (args.hidden_1 + action_dim, args.hidden_2)]
+    layers += [(args.hidden_2, action_dim + 1)]
+    # Two networks, each at most these layers; a float32 parameter is held five times: online,
+    # target, gradient and Adam's two moments.
+    weights = 2 * sum((fan_in + 1) * fan_out for fan_in, fan_out in layers)
+    needed = args.buffer_size * slot + 5 * 4 * weights
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if needed > memory:
+        bad_input(
+            f"--buffer-size and --hidden-1/--hidden-2 need {needed / 2**30:.3g} GiB, more "
+            f"than the {memory / 2**30:.3g} GiB of this machine"
+        )
 
 
 class OUNoise:
@@ -317,53 +386,126 @@ def evaluate(actor, env, episodes, device):
     return np.array(returns)
 
 
+def eval_row(step, returns):
+    """The row of eval.csv for the returns of one evaluation."""
+    return {
+        "global_step": step,
+        "eval_return_mean": returns.mean(),
+        "eval_return_std": returns.std(),
+        "eval_return_min": returns.min(),
+        "eval_return_max": returns.max(),
+    }
+
+
 class CsvLog:
-    """A CSV file that is flushed after every row, so a killed run keeps its log."""
+    """A CSV file that gets one whole row at a time: each row is appended and the file closed, so
+    a killed run keeps its log. A row that cannot be written (a full disk) ends the run."""
 
     def __init__(self, path, fields):
-        self.file = open(path, "w", newline="")
-        self.writer = csv.DictWriter(self.file, fields, lineterminator="\n")
-        self.writer.writeheader()
+        self.path, self.fields, self.size = path, fields, 0
+        self.write(dict(zip(fields, fields)))  # the header: each column's name
 
     def write(self, row):
-        self.writer.writerow(row)
-        self.file.flush()
+        try:
+            with open(self.path, "a", newline="") as f:
+                csv.DictWriter(f, self.fields, lineterminator="\n").writerow(row)
+                self.size = f.tell()
+        except OSError as error:
+            with contextlib.suppress(OSError):
+                os.truncate(self.path, self.size)  # no half row stays behind
+            run_failed(f"cannot write {self.path}: {error.strerror}", os.path.dirname(self.path))
 
 
-def stop_on_ctrl_c(run_dir):
-    """Make Ctrl-C end the run with one line on stderr instead of a traceback."""
+def make_run_dir(args):
+    """Make the run folder, runs_dir/{env_id}__{script}__{seed}__{unix time}, and its config.json.
+    A run that finds its name taken (started in the same second) takes the next second. Exit with
+    one line, leaving no run folder behind, if it cannot be written."""
+    exp_name = os.path.splitext(os.path.basename(__file__))[0]
+    stamp, made = int(time.time()), False
+    try:
+        while not made:
+            run_dir = os.path.join(
+                args.runs_dir, f"{args.env_id}__{exp_name}__{args.seed}__{stamp}"
+            )
+            os.makedirs(os.path.dirname(run_dir), exist_ok=True)
+            try:
+                os.mkdir(run_dir)  # atomic: of two runs that try one name, one gets it
+                made = True
+            except FileExistsError:
+                stamp += 1
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            json.dump(config(args), f, indent=2)
+    except OSError as error:
+        if made:
+            shutil.rmtree(run_dir, ignore_errors=True)
+        is_file = os.path.exists(args.runs_dir) and not os.path.isdir(args.runs_dir)
+        bad_input(f"--runs-dir {args.runs_dir}: " + ("not a folder" if is_file else error.strerror))
+    return run_dir
+
+
+def config(args):
+    """Every flag of the run, for config.json. A runs_dir inside the repository is written
+    relative to it, so that a committed run names no machine."""
+    values = dataclasses.asdict(args)
+    repository = os.path.dirname(os.path.abspath(__file__))
+    runs_dir = os.path.abspath(args.runs_dir)
+    if os.path.commonpath([repository, runs_dir]) == repository:
+        values["runs_dir"] = os.path.relpath(runs_dir, repository)
+    return values
+
+
+def stop_on_signals(run_dir=None):
+    """From now on Ctrl-C (SIGINT) and SIGTERM end the program at once, with one line on stderr."""
 
     def stop(signum, frame):
-        tqdm.write(f"interrupted; the logs so far are in {run_dir}", file=sys.stderr)
-        sys.exit(128 + signum)  # 130: the shell's code for a program ended by Ctrl-C
+        what = "interrupted" if signum == signal.SIGINT else "terminated"
+        tqdm.write(
+            what + (f"; the logs so far are in {run_dir}" if run_dir else ""), file=sys.stderr
+        )
+        sys.stderr.flush()
+        # Not sys.exit: the code running at this moment could catch its exception (numba's
+        # compiler does). The logs lose nothing, written row by row.
+        os._exit(128 + signum)  # 130 for Ctrl-C, 143 for SIGTERM, as the shell reports them
 
-    signal.signal(signal.SIGINT, stop)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, stop)
+
+
+def run_failed(message, run_dir):
+    """One line on stderr and exit code 1: the run cannot go on. Its logs so far stay whole."""
+    tqdm.write(f"{message}; the logs so far are in {run_dir}", file=sys.stderr)
+    sys.exit(1)
+
+
+def stop_non_finite(run_dir, step, **values):
+    """End the run at the first of values that holds a NaN or an infinity (the loop tests their
+    sum, cheaply; this names the culprit)."""
+    for name, value in values.items():
+        value = value.numpy(force=True) if torch.is_tensor(value) else np.asarray(value)
+        if not np.isfinite(value).all():
+            run_failed(f"{name} is {value[~np.isfinite(value)].flat[0]} at step {step}", run_dir)
+    run_failed(f"{', '.join(values)}: too large to add up at step {step}", run_dir)
 
 
 if __name__ == "__main__":
+    stop_on_signals()
     args = parse_args()
-    check_env(args.env_id)
-    exp_name = os.path.splitext(os.path.basename(__file__))[0]
-    run_dir = os.path.join(
-        args.runs_dir, f"{args.env_id}__{exp_name}__{args.seed}__{int(time.time())}"
-    )
-    os.makedirs(run_dir)
-    stop_on_ctrl_c(run_dir)  # the logs, flushed row by row, stay as they are
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-        json.dump(dataclasses.asdict(args), f, indent=2)
+    obs_dim, action_dim = check_env(args)
+    check_memory(args, obs_dim, action_dim)
+    run_dir = make_run_dir(args)  # everything above checks the run before this writes anything
+    stop_on_signals(run_dir)
 
     torch.manual_seed(args.seed)
     torch.use_deterministic_algorithms(args.torch_deterministic)
     torch.set_num_threads(args.threads)
-    # Denormal floats (tiny Adam moments) are slow on CPUs; flush them to zero (README, Speed).
-    # This sets the CPU's flush-to-zero mode for the whole process: numpy, numba and MuJoCo too.
-    torch.set_flush_denormal(True)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    torch.set_flush_denormal(True)  # for speed, process-wide (benchmarks/README.md)
+    if args.cuda and args.torch_deterministic:  # deterministic cuBLAS needs it before CUDA starts
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    device = torch.device("cuda" if args.cuda and torch.cuda.is_available() else "cpu")
 
     env = make_env(args.env_id, args.seed)
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
     eval_env = make_env(args.env_id, args.seed + 1, video_folder, args.eval_episodes)
-    obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     action_low, action_high = env.action_space.low, env.action_space.high
 
     hidden, output_init = (args.hidden_1, args.hidden_2), args.output_init
@@ -387,26 +529,9 @@ if __name__ == "__main__":
     progress_fields = ["global_step", "episodic_return", "episodic_length", "sps"]
     progress_fields += ["qf_loss", "actor_loss", "q_value", "replay_age", "replay_abs_td"]
     progress = CsvLog(os.path.join(run_dir, "progress.csv"), progress_fields)
-    eval_fields = [
-        "global_step",
-        "eval_return_mean",
-        "eval_return_std",
-        "eval_return_min",
-        "eval_return_max",
-    ]
+    eval_fields = ["global_step", "eval_return_mean", "eval_return_std"]
+    eval_fields += ["eval_return_min", "eval_return_max"]
     eval_log = CsvLog(os.path.join(run_dir, "eval.csv"), eval_fields)
-
-    def log_evaluation(step):
-        returns = evaluate(actor, eval_env, args.eval_episodes, device)
-        eval_log.write(
-            {
-                "global_step": step,
-                "eval_return_mean": returns.mean(),
-                "eval_return_std": returns.std(),
-                "eval_return_min": returns.min(),
-                "eval_return_max": returns.max(),
-            }
-        )
 
     obs, _ = env.reset()
     noise.reset()
@@ -422,7 +547,11 @@ if __name__ == "__main__":
                 obs_tensor = torch.as_tensor(obs, dtype=torch.float32, device=device)
                 action = actor(obs_tensor).cpu().numpy()
             action = np.clip(action + noise_scale * noise.sample(), action_low, action_high)
+        if not math.isfinite(obs.sum() + action.sum()):  # false for any NaN or infinity
+            stop_non_finite(run_dir, global_step + 1, observation=obs, action=action)
         next_obs, reward, terminated, truncated, _ = env.step(action)
+        if not math.isfinite(next_obs.sum() + reward):
+            stop_non_finite(run_dir, global_step + 1, observation=next_obs, reward=reward)
         episode_return += float(reward)
         episode_length += 1
 
@@ -448,8 +577,11 @@ if __name__ == "__main__":
             actor_optimizer.step()
 
             with torch.no_grad():  # soft target updates: target += tau * (online - target)
-                # One call for all tensors; torch's API for it is private (README, Speed).
+                # One call for all tensors: a private torch API, faster (benchmarks/README.md).
                 torch._foreach_lerp_(target_params, online_params, args.tau)
+            if not math.isfinite(qf_loss.item() + actor_loss.item()):  # the device waits here
+                losses = {"td_error": td_error, "qf_loss": qf_loss, "actor_loss": actor_loss}
+                stop_non_finite(run_dir, global_step + 1, **losses)
             updates["qf_loss"].append(qf_loss.detach())
             updates["actor_loss"].append(actor_loss.detach())
             updates["q_value"].append(q.detach())
@@ -472,10 +604,12 @@ if __name__ == "__main__":
             obs = next_obs
 
         if (global_step + 1) % args.eval_every == 0:
-            log_evaluation(global_step + 1)
+            returns = evaluate(actor, eval_env, args.eval_episodes, device)
+            eval_log.write(eval_row(global_step + 1, returns))
 
     if args.total_timesteps % args.eval_every:
-        log_evaluation(args.total_timesteps)
+        returns = evaluate(actor, eval_env, args.eval_episodes, device)
+        eval_log.write(eval_row(args.total_timesteps, returns))
     counts = CsvLog(os.path.join(run_dir, "replay_counts.csv"), ["replays", "transitions"])
     for replays, transitions in rb.replay_counts().items():
         counts.write({"replays": replays, "transitions": transitions})
