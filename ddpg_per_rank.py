@@ -44,6 +44,7 @@ import shutil
 import signal
 import sys
 import time
+import warnings
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -140,6 +141,7 @@ def parse_args(argv=None) -> Args:
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
         (args.batch_size >= 1, "--batch-size must be >= 1"),
         (args.buffer_size >= args.batch_size, "--buffer-size must be >= --batch-size"),
+        (args.buffer_size < 2**63, "--buffer-size must be < 2^63 (int64 indices)"),
         (args.learning_starts >= args.batch_size, "--learning-starts must be >= --batch-size"),
         (args.random_steps >= 0, "--random-steps must be >= 0"),
         (0 <= args.gamma <= 1, "--gamma must lie in [0, 1]"),
@@ -162,10 +164,10 @@ def parse_args(argv=None) -> Args:
             f"--threads must lie in [1, {cpus()}], the CPUs this process may use",
         ),
         # PER-BEGIN: the ranges of the prioritization hyperparameters
-        (0 <= args.alpha < float("inf"), "--alpha must be >= 0"),
+        (0 <= args.alpha < float("inf"), "--alpha must be finite and >= 0"),
         (0 <= args.beta0 <= 1, "--beta0 must lie in [0, 1]"),
         (  # the weight of the last rank, buffer_size^-alpha, must stay a normal float64
-            args.buffer_size >= 1
+            1 <= args.buffer_size < 2**63
             and args.alpha * np.log(args.buffer_size) <= -np.log(np.finfo(np.float64).tiny),
             "--alpha is too large for --buffer-size: rank^-alpha underflows float64",
         ),
@@ -194,7 +196,10 @@ def check_env(args):
     stepped once, with the shapes its spaces declare. Returns the observation and action sizes."""
     name = f"--env-id {args.env_id}"
     try:  # an environment is someone else's code: any error it raises is one line
-        env = gym.make(args.env_id, **({"render_mode": "rgb_array"} if args.capture_video else {}))
+        with warnings.catch_warnings(action="ignore"):  # and no warnings of gymnasium's
+            env = gym.make(
+                args.env_id, **({"render_mode": "rgb_array"} if args.capture_video else {})
+            )
     except Exception as error:
         bad_input(f"{name}: {first_line(error)}")
     action_space, observation_space = env.action_space, env.observation_space
@@ -207,10 +212,11 @@ def check_env(args):
     if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
         bad_input(f"{name}: needs a 1-D Box observation space")
     try:
-        observations = [env.reset(seed=args.seed)[0]]
-        observations.append(env.step((action_space.low + action_space.high) / 2)[0])
-        if args.capture_video and np.ndim(env.render()) != 3:
-            bad_input(f"{name}: render() gives no image to record (--capture-video)")
+        with warnings.catch_warnings(action="ignore"):  # the checks below say it in one line
+            observations = [env.reset(seed=args.seed)[0]]
+            observations.append(env.step((action_space.low + action_space.high) / 2)[0])
+            if args.capture_video and np.ndim(env.render()) != 3:
+                bad_input(f"{name}: render() gives no image to record (--capture-video)")
     except Exception as error:
         bad_input(f"{name}: {first_line(error)}")
     finally:

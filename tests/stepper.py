@@ -66,7 +66,7 @@ class SteppingBar:
 def run_in_process(script_path, argv, cwd, bar=None):
     """Run script_path as `python script_path *argv` in cwd, in this process; return the globals
     it ends with. With `bar`, that class stands in for tqdm. Restores the process-wide torch state
-    and the Ctrl-C handler the script sets."""
+    and the signal handlers the script sets."""
     script_path = str(Path(script_path).resolve())
     with pytest.MonkeyPatch.context() as mp:
         mp.chdir(cwd)
@@ -75,11 +75,13 @@ def run_in_process(script_path, argv, cwd, bar=None):
         if bar is not None:
             mp.setattr(tqdm, "tqdm", bar)
         mp.syspath_prepend(str(Path(script_path).parent))
-        threads, on_ctrl_c = torch.get_num_threads(), signal.getsignal(signal.SIGINT)
+        threads = torch.get_num_threads()
+        handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             return runpy.run_path(script_path, run_name="__main__")
         finally:  # later tests need torch's defaults, and pytest its own Ctrl-C
-            signal.signal(signal.SIGINT, on_ctrl_c)
+            for signum, handler in handlers.items():
+                signal.signal(signum, handler)
             torch.set_num_threads(threads)
             torch.use_deterministic_algorithms(False)
             torch.set_flush_denormal(False)

@@ -35,6 +35,7 @@ import torch
 from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # for tiny_env
+import faulty_envs  # noqa: E402  (the environments that break the scripts' rules)
 import tiny_env  # noqa: E402  (registers TinyChain-v0)
 from stepper import run_in_process  # noqa: E402
 
@@ -116,6 +117,10 @@ def subprocess_env():
     env = dict(os.environ)
     env.update(
         OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", MUJOCO_GL="egl", PYTHONDONTWRITEBYTECODE="1"
+    )
+    # --env-id faulty_envs:<id> imports tests/faulty_envs.py, as gymnasium's module:id syntax does
+    env["PYTHONPATH"] = os.pathsep.join(
+        p for p in [str(Path(__file__).resolve().parent), env.get("PYTHONPATH")] if p
     )
     return env
 
@@ -488,14 +493,38 @@ COMMON_BAD = {
     "action-layer-three": (["--critic-action-layer", "3"], ["critic-action-layer"]),
     "output-init-zero": (["--output-init", "0"], ["output-init"]),
     "unparseable-batch-size": (["--batch-size", "abc"], ["batch-size", "batch_size"]),
+    # values that used to pass the checks and fail later, or never
+    "seed-negative": (["--seed", "-1"], ["--seed"]),
+    "seed-too-large": (["--seed", str(2**64)], ["--seed"]),
+    "actor-lr-inf": (["--actor-lr", "inf"], ["learning rates must be finite"]),
+    "critic-lr-nan": (["--critic-lr", "nan"], ["learning rates"]),
+    "critic-l2-inf": (["--critic-l2", "inf"], ["--critic-l2 must be finite"]),
+    "output-init-inf": (["--output-init", "inf"], ["--output-init must be finite"]),
+    "ou-sigma-inf": (["--ou-sigma", "inf"], ["--ou-sigma be finite"]),
+    "threads-above-cpus": (["--threads", "1000"], ["--threads"]),
+    "buffer-too-large": (["--buffer-size", str(10**12)], ["GiB"]),
+    "networks-too-large": (["--hidden-1", str(10**6), "--hidden-2", str(10**6)], ["GiB"]),
+    "huge-buffer": (["--buffer-size", str(10**30)], ["--buffer-size must be < 2^63"]),
+    # environments that cannot be trained on (tests/faulty_envs.py)
+    "env-constructor-raises": (["--env-id", "faulty_envs:Raises-v0"], ["licence has expired"]),
+    "env-wrong-observation-shape": (["--env-id", "faulty_envs:WrongShape-v0"], ["shape (4,)"]),
+    "env-empty-action-space": (["--env-id", "faulty_envs:EmptyAction-v0"], ["empty"]),
+    "env-no-render-mode-with-video": (
+        ["--env-id", "faulty_envs:NoRenderMode-v0", "--capture-video"],
+        ["render_mode"],
+    ),
 }
 PER_BAD = {
     "alpha-negative": (["--alpha", "-0.1"], ["alpha"]),
     "beta0-above-one": (["--beta0", "1.5"], ["beta0"]),
+    "alpha-inf": (["--alpha", "inf"], ["alpha"]),
 }
 VARIANT_BAD = {
     # (|TD error| + eps)^alpha overflows float64 for the largest float32 |TD error|
-    PROPORTIONAL: {"alpha-overflows-float64": (["--alpha", "8"], ["alpha"])},
+    PROPORTIONAL: {
+        "alpha-overflows-float64": (["--alpha", "8"], ["alpha"]),
+        "eps-inf": (["--eps", "inf"], ["--eps must be finite"]),
+    },
     # 10000^-100 underflows float64
     RANK: {"alpha-underflows-float64": (["--alpha", "100", "--buffer-size", "10000"], ["alpha"])},
 }
@@ -947,3 +976,192 @@ def test_flags_shape_the_networks(untrained_run):
     for online, target in [("actor", "actor_target"), ("qf", "qf_target")]:
         for a, b in zip(untrained_run[online].parameters(), untrained_run[target].parameters()):
             torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+# --------------------------------------------------------------------------- faults during a run
+
+FAULT_ARGS = (
+    "--total-timesteps 120 --learning-starts 64 --eval-every 1000 --eval-episodes 1"
+    " --no-capture-video --no-save-model --threads 1"
+).split()
+# env (tests/faulty_envs.py) -> (the step that goes wrong, what the run's one line says of it)
+RUN_FAULTS = {
+    "NaNReward-v0": (faulty_envs.FAULT_AT, "reward is nan"),
+    "NaNObservation-v0": (faulty_envs.FAULT_AT, "observation is nan"),
+    "HugeReward-v0": (64, "qf_loss is inf"),  # the first update: HUGE^2 overflows float32
+}
+
+
+def said(stderr):
+    """The lines of stderr that are not the progress bar (tqdm redraws it with carriage returns)."""
+    pieces = re.split(r"[\r\n]", stderr)
+    return [p for p in pieces if p.strip() and not re.search(r"\d+%\||step/s\]|s/step\]", p)]
+
+
+@pytest.fixture(scope="module")
+def fault_results(tmp_path_factory):
+    jobs = {
+        (s, env): (
+            s,
+            [*FAULT_ARGS, "--env-id", f"faulty_envs:{env}"],
+            tmp_path_factory.mktemp(f"fault-{s}-{env}"),
+        )
+        for s in SCRIPTS
+        for env in RUN_FAULTS
+    }
+    return run_scripts_forked(jobs)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("env", RUN_FAULTS)
+def test_the_first_non_finite_value_ends_the_run_with_one_line(script, env, fault_results):
+    """A NaN reward or observation, or a loss that overflows: exit 1, one line naming it and the
+    step, and the logs so far whole (the PER scripts no longer stop in the priority structure)."""
+    run = fault_results[(script, env)]
+    assert run.returncode == 1, run.describe()
+    assert "Traceback" not in run.stderr and "priorities" not in run.stderr, run.describe()
+    folder, (step, what) = run_dir(run), RUN_FAULTS[env]
+    assert said(run.stderr) == [
+        f"{what} at step {step}; the logs so far are in {folder.relative_to(run.cwd)}"
+    ], run.describe()
+    for name in ("progress.csv", "eval.csv"):
+        text = (folder / name).read_text()
+        assert text.endswith("\n"), name
+        columns, rows = read_csv(folder / name)
+        assert all(None not in row.values() and len(row) == len(columns) for row in rows)
+    _, rows = read_csv(folder / "progress.csv")  # the episodes that ended before the fault
+    episode = faulty_envs.EPISODE_STEPS
+    assert [int(r["global_step"]) for r in rows] == list(range(episode, step, episode))
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_an_env_without_render_mode_trains(script, tmp_path):
+    """gymnasium passes render_mode=None to a constructor only if asked: the scripts ask only
+    when they record."""
+    run = run_scripts_forked(
+        {0: (script, [*FAULT_ARGS, "--env-id", "faulty_envs:NoRenderMode-v0"], tmp_path / "run")}
+    )[0]
+    assert run.returncode == 0, run.describe()
+    assert len(read_csv(run_dir(run) / "eval.csv")[1]) == 1
+
+
+# --------------------------------------------------------------------------- the run folder
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_runs_dir_that_is_a_file_is_bad_input(script, tmp_path):
+    cwd = tmp_path / "run"
+    cwd.mkdir()
+    (cwd / "runs").write_text("not a folder")
+    run = run_scripts_forked({0: (script, BAD_BASE, cwd)})[0]
+    assert run.returncode == 2, run.describe()
+    assert run.stderr.splitlines() == [f"{script}.py: error: --runs-dir runs: not a folder"]
+    assert (cwd / "runs").read_text() == "not a folder" and sorted(os.listdir(cwd)) == ["runs"]
+
+
+def test_two_runs_in_one_second_get_two_folders(tmp_path):
+    """The folder of this second, and of the next few, already exist: the run takes the first
+    free second and leaves the others as they were."""
+    now = int(time.time())
+    taken = [tmp_path / "runs" / f"Pendulum-v1__{UNIFORM}__1__{t}" for t in range(now, now + 30)]
+    for folder in taken:
+        folder.mkdir(parents=True)
+    run = run_scripts_forked({0: (UNIFORM, BAD_BASE, tmp_path)})[0]
+    assert run.returncode == 0, run.describe()
+    new = [p for p in (tmp_path / "runs").iterdir() if p not in taken]
+    assert len(new) == 1 and int(new[0].name.rsplit("__", 1)[1]) >= now + 30, new
+    assert (new[0] / "config.json").exists() and all(not any(p.iterdir()) for p in taken)
+
+
+def run_failing_in_process(script, args, cwd, capsys):
+    """run_in_process, expecting SystemExit: returns (its code, the lines on stderr)."""
+    with pytest.raises(SystemExit) as exit_info:
+        run_in_process(script_path(script), args, cwd)
+    return exit_info.value.code, said(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize(
+    "where,error",
+    [
+        ("mkdir", PermissionError(13, "Permission denied")),
+        ("config", OSError(28, "No space left on device")),
+    ],
+)
+def test_unwritable_or_full_runs_dir_is_one_line_and_leaves_no_run_folder(
+    where, error, tmp_path, monkeypatch, capsys
+):
+    """What a read-only folder or a full disk raises (injected: the tests may run as root)."""
+    real_mkdir, real_dump = os.mkdir, json.dump
+
+    def mkdir(path, *a, **k):
+        if where == "mkdir" and "__ddpg_uniform__" in str(path):
+            raise error
+        return real_mkdir(path, *a, **k)
+
+    def dump(obj, f, *a, **k):
+        if where == "config" and "env_id" in obj:
+            raise error
+        return real_dump(obj, f, *a, **k)
+
+    monkeypatch.setattr(os, "mkdir", mkdir)
+    monkeypatch.setattr(json, "dump", dump)
+    code, lines = run_failing_in_process(UNIFORM, BAD_BASE, tmp_path, capsys)
+    assert code == 2
+    assert lines == [f"{UNIFORM}.py: error: --runs-dir runs: {error.strerror}"]
+    assert not (tmp_path / "runs").exists() or list((tmp_path / "runs").iterdir()) == []
+
+
+def test_a_full_disk_during_the_run_ends_it_with_one_line_and_whole_logs(
+    tmp_path, monkeypatch, capsys
+):
+    """The third row of progress.csv finds the disk full after half of it is written."""
+    import builtins
+
+    real_open, rows = builtins.open, []
+
+    class HalfFull:
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def tell(self):
+            return self.f.tell()
+
+        def write(self, text):
+            self.f.write(text[: len(text) // 2])
+            self.f.flush()
+            raise OSError(28, "No space left on device")
+
+    def fake_open(path, mode="r", *a, **k):
+        f = real_open(path, mode, *a, **k)
+        if str(path).endswith("progress.csv") and "a" in mode:
+            rows.append(path)
+            if len(rows) == 4:  # the header, two rows, then the disk is full
+                return HalfFull(f)
+        return f
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    args = [*BAD_BASE, "--total-timesteps", "1000"]
+    code, lines = run_failing_in_process(UNIFORM, args, tmp_path, capsys)
+    (folder,) = (tmp_path / "runs").iterdir()
+    progress = folder / "progress.csv"
+    assert code == 1
+    assert lines == [
+        f"cannot write {Path('runs') / folder.name / 'progress.csv'}: No space left on device;"
+        f" the logs so far are in {Path('runs') / folder.name}"
+    ]
+    text = progress.read_text()
+    assert text.endswith("\n") and len(text.splitlines()) == 3  # the header and two whole rows
+
+
+def test_config_json_records_a_runs_dir_inside_the_repository_relative_to_it():
+    module = load(UNIFORM)
+    inside = module.config(module.Args(runs_dir=str(REPO / "sweep" / "runs")))
+    assert inside["runs_dir"] == os.path.join("sweep", "runs")
+    outside = module.config(module.Args(runs_dir="/nowhere/runs"))
+    assert outside["runs_dir"] == "/nowhere/runs"
