@@ -49,25 +49,31 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-if __name__ == "__main__":  # SIGTERM, like Ctrl-C, ends the slow imports below with one line
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-try:
-    import gymnasium as gym
-    import numpy as np
-    import torch
-    import torch.nn as nn
-    import torch.nn.functional as F
-    from tqdm import tqdm
 
-    # PER-BEGIN: the priority structure, the one module the scripts share
-    from sumtree import RankedPriorities
+if __name__ == "__main__":  # from the first moment: the imports below take seconds
 
-    # PER-END
-except KeyboardInterrupt:
-    print("interrupted", file=sys.stderr)
-    sys.exit(130)
+    def exit_on_signal(signum, frame):
+        """Until the run sets its own: Ctrl-C or SIGTERM ends the program with one line."""
+        os.write(2, b"interrupted\n" if signum == signal.SIGINT else b"terminated\n")
+        # Not sys.exit: an import in progress can turn its exception into another (numpy's does).
+        os._exit(128 + signum)
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, exit_on_signal)
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from tqdm import tqdm
 
 
+# PER-BEGIN: the priority structure, the one module the scripts share
+from sumtree import RankedPriorities
+
+
+# PER-END
 def arg(default, help):
     """A hyperparameter: its default and its line in --help."""
     return field(default=default, metadata={"help": help})
@@ -503,17 +509,15 @@ def config(args):
     return values
 
 
-def stop_on_signals(run_dir=None):
+def stop_on_signals(run_dir):
     """From now on Ctrl-C (SIGINT) and SIGTERM end the program at once, with one line on stderr."""
 
     def stop(signum, frame):
         what = "interrupted" if signum == signal.SIGINT else "terminated"
-        tqdm.write(
-            what + (f"; the logs so far are in {run_dir}" if run_dir else ""), file=sys.stderr
-        )
+        tqdm.write(f"{what}; the logs so far are in {run_dir}", file=sys.stderr)
         sys.stderr.flush()
         # Not sys.exit: the code running at this moment could catch its exception (numba's
-        # compiler does). The logs lose nothing, written row by row.
+        # compiler does). The logs lose nothing: they are written row by row.
         os._exit(128 + signum)  # 130 for Ctrl-C, 143 for SIGTERM, as the shell reports them
 
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -537,7 +541,6 @@ def stop_non_finite(run_dir, step, **values):
 
 
 if __name__ == "__main__":
-    stop_on_signals()
     args = parse_args()
     obs_dim, action_dim = check_env(args)
     check_memory(args, obs_dim, action_dim)

@@ -1165,3 +1165,189 @@ def test_config_json_records_a_runs_dir_inside_the_repository_relative_to_it():
     assert inside["runs_dir"] == os.path.join("sweep", "runs")
     outside = module.config(module.Args(runs_dir="/nowhere/runs"))
     assert outside["runs_dir"] == "/nowhere/runs"
+
+
+# --------------------------------------------------------------------------- signals
+
+
+def wait_until(condition, timeout, proc):
+    """Poll condition() until it holds, the process ends or timeout seconds pass."""
+    started = time.time()
+    while time.time() - started < timeout and proc.poll() is None and not condition():
+        time.sleep(0.02)
+    return condition()
+
+
+def signalled_run(script, args, cwd, signum, ready, env=None):
+    """Start the script, send it signum once ready(proc) holds; the Run, and how long it took
+    to end after the signal."""
+    cwd.mkdir(parents=True, exist_ok=True)
+    with (
+        open(cwd.parent / f"{cwd.name}.out", "w") as out,
+        open(cwd.parent / f"{cwd.name}.err", "w") as err,
+    ):
+        proc = subprocess.Popen(
+            [sys.executable, str(script_path(script)), *args],
+            cwd=cwd, env=env or subprocess_env(), stdout=out, stderr=err,
+        )  # fmt: skip
+        try:
+            assert wait_until(lambda: ready(proc), 300, proc), "test design: never ready"
+            sent = time.time()
+            proc.send_signal(signum)
+            proc.wait(timeout=120)
+            took = time.time() - sent
+        finally:
+            proc.kill()
+    out, err = ((cwd.parent / f"{cwd.name}.{x}").read_text() for x in ("out", "err"))
+    return Run(script, args, cwd, proc.returncode, out, err, sent, time.time()), took
+
+
+def mapped(proc, library):
+    """Whether the process has loaded a shared library whose path contains `library`."""
+    try:
+        return library in Path(f"/proc/{proc.pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs Linux's /proc")
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_the_imports_is_one_line(signum, tmp_path):
+    """numpy is loaded first (by gymnasium), torch takes seconds after it: the signal lands
+    inside the imports."""
+    run, took = signalled_run(
+        UNIFORM, BAD_BASE, tmp_path / "run", signum, lambda p: mapped(p, "_multiarray_umath")
+    )
+    assert run.returncode == 128 + signum, run.describe()
+    word = "interrupted" if signum == signal.SIGINT else "terminated"
+    assert run.stderr.splitlines() == [word], run.describe()
+    assert took < 10 and not (run.cwd / "runs").exists()
+
+
+@pytest.mark.parametrize("script", PER_SCRIPTS)
+def test_ctrl_c_while_numba_compiles_ends_the_run(script, tmp_path):
+    """On an empty numba cache the priority structures compile for seconds after the run
+    starts; Ctrl-C then must end the run, not vanish in the compiler."""
+    cache = tmp_path / "numba-cache"
+    env = subprocess_env() | {"NUMBA_CACHE_DIR": str(cache)}
+    args = [*BAD_BASE, "--total-timesteps", "2000"]  # minutes if the signal were lost
+
+    def compiling(proc):  # the first compiled function is in the cache, the others still to come
+        return any(cache.rglob("*.nbi"))
+
+    run, took = signalled_run(script, args, tmp_path / "run", signal.SIGINT, compiling, env)
+    assert run.returncode == 130, run.describe()
+    folder = run_dir(run)
+    assert said(run.stderr) == [
+        f"interrupted; the logs so far are in {folder.relative_to(run.cwd)}"
+    ]
+    assert took < 30, took
+    assert read_csv(folder / "eval.csv")[1] == []  # it ended long before its evaluation at 1000
+
+
+def test_sigterm_ends_the_run_with_one_line(tmp_path):
+    def logging(proc):
+        logs = list((tmp_path / "run").glob("runs/*/progress.csv"))
+        return bool(logs) and len(logs[0].read_text().splitlines()) > 2
+
+    run, _ = signalled_run(UNIFORM, INTERRUPT_ARGS, tmp_path / "run", signal.SIGTERM, logging)
+    assert run.returncode == 128 + signal.SIGTERM, run.describe()
+    folder = run_dir(run)
+    assert said(run.stderr) == [f"terminated; the logs so far are in {folder.relative_to(run.cwd)}"]
+    assert (folder / "progress.csv").read_text().endswith("\n")
+
+
+# --------------------------------------------------------------------------- --cuda, files
+
+
+def test_cuda_deterministic_sets_the_cublas_workspace_before_cuda_starts(tmp_path, monkeypatch):
+    """With --cuda and --torch-deterministic, CUBLAS_WORKSPACE_CONFIG must be set before the
+    first CUDA call, or deterministic cuBLAS raises at the first matrix product on the GPU. A
+    stand-in for torch.cuda.is_available records the environment when it is called (and says
+    no, so the run goes on on the CPU)."""
+    seen = []
+
+    def is_available():
+        seen.append(os.environ.get("CUBLAS_WORKSPACE_CONFIG"))
+        return False
+
+    monkeypatch.setattr(torch.cuda, "is_available", is_available)
+    before = os.environ.pop("CUBLAS_WORKSPACE_CONFIG", None)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    try:
+        run_in_process(
+            script_path(UNIFORM), [*TINY_ARGS, "--total-timesteps", "5", "--cuda"], tmp_path / "a"
+        )
+        assert seen == [":4096:8"]
+        os.environ.pop("CUBLAS_WORKSPACE_CONFIG")
+        args = [*TINY_ARGS, "--total-timesteps", "5", "--cuda", "--no-torch-deterministic"]
+        run_in_process(script_path(UNIFORM), args, tmp_path / "b")
+        assert seen == [":4096:8", None]  # only determinism needs it
+    finally:
+        os.environ.pop("CUBLAS_WORKSPACE_CONFIG", None)
+        if before is not None:
+            os.environ["CUBLAS_WORKSPACE_CONFIG"] = before
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_the_logs_are_closed(script, tmp_path):
+    """No file of the run is left open: no ResourceWarning when its globals are collected."""
+    import gc
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResourceWarning)
+        namespace = run_in_process(
+            script_path(script), [*TINY_ARGS, "--total-timesteps", "30"], tmp_path
+        )
+        assert (Path(tmp_path) / namespace["run_dir"] / "replay_counts.csv").exists()
+        del namespace
+        gc.collect()
+    unclosed = [str(w.message) for w in caught if issubclass(w.category, ResourceWarning)]
+    assert unclosed == []
+
+
+# --------------------------------------------------------------------------- the scripts as text
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_each_script_starts_with_its_docstring(script):
+    text = script_path(script).read_text()
+    assert text.startswith('"""'), text.splitlines()[0]
+    assert load(script).__doc__.split("\n\n")[0].strip()
+
+
+def markdown_anchors(path):
+    """The anchors GitHub makes of a markdown file's headings."""
+    anchors = set()
+    for line in path.read_text().splitlines():
+        if m := re.match(r"#+ (.*)", line):
+            slug = re.sub(r"[^\w\- ]", "", m.group(1).strip().lower()).replace(" ", "-")
+            anchors.add(slug)
+    return anchors
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_document_the_scripts_point_at_exists(script):
+    """A comment or docstring that sends the reader elsewhere names a file (and section) that
+    is there: no "(README, Speed)" for a section that moved."""
+    text = script_path(script).read_text()
+    assert not re.search(r"README, [A-Z]", text)
+    references = re.findall(r"([\w/]+\.md)(#[\w-]+)?", text)
+    assert references, "test design: the scripts link their documents"
+    for name, anchor in references:
+        assert (REPO / name).is_file(), name
+        if anchor:
+            assert anchor[1:] in markdown_anchors(REPO / name), (name, anchor)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_the_set_up_defines_no_function(script):
+    """The main block reads top to bottom: its helpers are plain functions above it."""
+    import ast
+
+    tree = ast.parse(script_path(script).read_text())
+    (main,) = [node for node in tree.body if isinstance(node, ast.If)
+               and ast.unparse(node.test) == "__name__ == '__main__'" and len(node.body) > 2]  # fmt: skip
+    assert not [n for n in ast.walk(main) if isinstance(n, (ast.FunctionDef, ast.Lambda))]
