@@ -1,36 +1,25 @@
-# PER-BEGIN: the docstring names the variant and its choices
-"""DDPG with rank-based prioritized experience replay: the method of Hou et al., "Improving DDPG
-via Prioritized Experience Replay" (2017), with the rank-based PER of Schaul et al. (2016).
+"""DDPG with experience replay, for Hou et al., "Improving DDPG via Prioritized Experience Replay"
+(2017): one of three scripts that are the same text except where their replay differs.
+
+# PER-BEGIN: the docstring names the variant and its replay
+Rank-based prioritized replay, the paper's method (Schaul et al. 2016): transition i is replayed
+with probability P(i) = rank(i)^-alpha / sum_k k^-alpha, where rank 1 is the largest |TD error|
+among the stored transitions (alpha = 0.7, Algorithm 1). Its squared TD error is weighted by
+w_i = (N P(i))^-beta / max_j w_j, with the maximum taken over the minibatch, and beta annealed
+linearly from 0.5 to 1 over training. New transitions enter with the largest priority seen so far,
+so each is replayed soon. The ranks are exact at every step (sumtree.RankedPriorities), unlike the
+heap the paper reads as if it were sorted.
 
 Run:   python ddpg_per_rank.py --env-id Hopper-v5 --seed 1
 Diff:  diff ddpg_uniform.py ddpg_per_rank.py  shows everything prioritized replay changes.
-
-Rank-based replay: transition i is replayed with probability P(i) = rank(i)^-alpha / sum_k k^-alpha,
-where rank 1 is the largest |TD error| among the stored transitions (alpha = 0.7, Algorithm 1).
-Its squared TD error is weighted by w_i = (N P(i))^-beta / max_j w_j, with the maximum taken over
-the minibatch, and beta annealed linearly from 0.5 to 1 over training. New transitions enter with
-the largest priority seen so far, so each is replayed soon. The ranks are exact at every step
-(sumtree.RankedPriorities), unlike the heap the paper reads as if it were sorted.
-
-Choices shared by the three scripts (the README explains each one):
-- Networks, learning rates, L2, gamma, tau, batch 32 and buffer 1e4 follow the paper (Sec. 3.1).
-  The paper mentions batch normalisation; like the authors' code we use none. Other codebases'
-  networks are flags: TD3's and Tianshou's are --hidden-1 256 --hidden-2 256
-  --critic-action-layer 1 with torch's default init (--output-init 0.0625 for 256 units).
-- Critic L2: the authors' code adds 0.01 * sum(theta^2) to the critic's loss. We get the same
-  gradient from Adam's weight_decay = 2 * 0.01 (Adam's decay is added to the gradient).
-- The authors' code uses one learning rate of 1e-4 and clips gradient norms at 5; we follow the
-  paper (actor 1e-4, critic 1e-3) and do not clip.
-- Learning starts after 640 transitions, as in the authors' code (Algorithm 1 waits for a full
-  buffer); the policy plus noise acts from the first step, unless --random-steps asks for
-  uniformly random actions first (the warm-up of TD3, CleanRL and Tianshou).
-- Ornstein-Uhlenbeck noise with theta 0.15, sigma 0.2 and dt = 1 (one environment step), in units
-  of half the action range, reset at the start of every episode (Algorithm 1, line 6).
-  With --ou-theta 1 each step is independent Gaussian noise, sigma N(0, 1).
-- Gymnasium semantics: a terminal state does not bootstrap; a time-limit truncation does, from the
-  true final observation. The authors' code treats truncation as terminal.
-"""
 # PER-END
+
+DDPG (Lillicrap et al. 2016): the actor mu(s) acts, with Ornstein-Uhlenbeck noise added; the critic
+Q(s, a) learns from minibatches of replayed transitions, towards r + gamma Q'(s', mu'(s')) of
+target networks that follow it slowly, and the actor climbs the critic's gradient in a. The
+defaults are the paper's (Sec. 3.1 and Algorithm 1). Where the script departs from the paper or
+the authors' code, and why: README.md#deviations-from-the-paper-and-the-authors-code.
+"""
 
 import argparse
 import contextlib
@@ -550,7 +539,7 @@ if __name__ == "__main__":
     torch.manual_seed(args.seed)
     torch.use_deterministic_algorithms(args.torch_deterministic)
     torch.set_num_threads(args.threads)
-    torch.set_flush_denormal(True)  # for speed, process-wide (benchmarks/README.md)
+    torch.set_flush_denormal(True)  # faster; process-wide (benchmarks/README.md#what-made-it-fast)
     if args.cuda and args.torch_deterministic:  # deterministic cuBLAS needs it before CUDA starts
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     device = torch.device("cuda" if args.cuda and torch.cuda.is_available() else "cpu")
@@ -643,7 +632,7 @@ if __name__ == "__main__":
             actor_optimizer.step()
 
             with torch.no_grad():  # soft target updates: target += tau * (online - target)
-                # One call for all tensors: a private torch API, faster (benchmarks/README.md).
+                # One call for all tensors: private torch API, faster (benchmarks/README.md).
                 torch._foreach_lerp_(target_params, online_params, args.tau)
             if not math.isfinite(qf_loss.item() + actor_loss.item()):  # the device waits here
                 losses = {"td_error": td_error, "qf_loss": qf_loss, "actor_loss": actor_loss}

@@ -1348,6 +1348,6 @@ def test_the_set_up_defines_no_function(script):
     import ast
 
     tree = ast.parse(script_path(script).read_text())
-    (main,) = [node for node in tree.body if isinstance(node, ast.If)
-               and ast.unparse(node.test) == "__name__ == '__main__'" and len(node.body) > 2]  # fmt: skip
+    mains = [n for n in tree.body if isinstance(n, ast.If) and "__main__" in ast.unparse(n.test)]
+    main = mains[-1]  # the first one only sets the signal handlers of the imports
     assert not [n for n in ast.walk(main) if isinstance(n, (ast.FunctionDef, ast.Lambda))]
