@@ -1060,16 +1060,18 @@ def test_runs_dir_that_is_a_file_is_bad_input(script, tmp_path):
 
 
 def test_two_runs_in_one_second_get_two_folders(tmp_path):
-    """The folder of this second, and of the next few, already exist: the run takes the first
-    free second and leaves the others as they were."""
-    now = int(time.time())
-    taken = [tmp_path / "runs" / f"Pendulum-v1__{UNIFORM}__1__{t}" for t in range(now, now + 30)]
+    """The folders of this second and of the next ten minutes already exist, as if other runs
+    of the same script, task and seed had started then: the run takes the first free second and
+    leaves the others as they were."""
+    now, span = int(time.time()), 600
+    taken = [tmp_path / "runs" / f"Pendulum-v1__{UNIFORM}__1__{t}" for t in range(now, now + span)]
     for folder in taken:
         folder.mkdir(parents=True)
     run = run_scripts_forked({0: (UNIFORM, BAD_BASE, tmp_path)})[0]
+    assert run.finished < now + span, "test design: the run started after the taken seconds"
     assert run.returncode == 0, run.describe()
     new = [p for p in (tmp_path / "runs").iterdir() if p not in taken]
-    assert len(new) == 1 and int(new[0].name.rsplit("__", 1)[1]) >= now + 30, new
+    assert len(new) == 1 and int(new[0].name.rsplit("__", 1)[1]) == now + span, new
     assert (new[0] / "config.json").exists() and all(not any(p.iterdir()) for p in taken)
 
 
