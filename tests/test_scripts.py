@@ -1244,7 +1244,10 @@ def test_ctrl_c_while_numba_compiles_ends_the_run(script, tmp_path):
         f"interrupted; the logs so far are in {folder.relative_to(run.cwd)}"
     ]
     assert took < 30, took
-    assert read_csv(folder / "eval.csv")[1] == []  # it ended long before its evaluation at 1000
+    # It ended long before its evaluation at step 1000 (rank-based PER compiles while it builds
+    # its buffer, before the logs are made).
+    eval_csv = folder / "eval.csv"
+    assert not eval_csv.exists() or read_csv(eval_csv)[1] == []
 
 
 def test_sigterm_ends_the_run_with_one_line(tmp_path):
