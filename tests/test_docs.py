@@ -1,16 +1,31 @@
-"""Tests of the Markdown documents: every relative link and #anchor resolves, and no document,
-and no Python file (its --help, messages, docstrings and comments), points its reader to an
-issue number.
+"""Tests of the Markdown documents: every relative link and #anchor resolves; no document, and no
+Python file (its --help, messages, docstrings and comments), points its reader to an issue number;
+and the documents' numbers are the generated results' numbers.
 
-A link [text](path), [text](path#anchor), [text](#anchor), an image ![alt](path) or a reference
-definition [ref]: path must name a file or folder of the repository (tracked, or new and not
-ignored), and its anchor must be a heading of the target, by GitHub's rule for heading ids:
-the heading's text, lowercased, with every character but letters, digits, spaces, "-" and "_"
-removed and each space made a "-"; a repeated id gets "-1", "-2", ... Links with a scheme
-(https:, mailto:) are not checked. Code blocks and code spans are neither links nor headings.
-Run folders (sweep/runs/, benchmarks/results/) are data, not documents, and are skipped.
+Links. A link [text](path), [text](path#anchor), [text](#anchor), an image ![alt](path) or a
+reference definition [ref]: path must name a file or folder of the repository (tracked, or new and
+not ignored), and its anchor must be a heading of the target, by GitHub's rule for heading ids: the
+heading's text, lowercased, with every character but letters, digits, spaces, "-" and "_" removed
+and each space made a "-"; a repeated id gets "-1", "-2", ... Links with a scheme (https:, mailto:)
+are not checked. Code blocks and code spans are neither links nor headings.
+
+Numbers. The generated results are the files under results/ other than its README.md pages, which
+are documents. In every document:
+- every interval written `x [lo, hi]` is, as the same three strings, an interval of some
+  generated file;
+- every run count written `N runs` names its runs in the first code span after it on its line, a
+  folder or glob under sweep/ (`sweep/field/*__ddpg_per_*`), and that many committed run folders
+  (folders with a config.json) lie there.
+A study's page results/<study>/README.md goes further: every number of its prose (outside code)
+is a number of a generated file of its own folder or of one it links to.
+
+The repository's files come from git, or, in a source archive without .git, from walking the tree
+and leaving out what .gitignore ignores. Run folders (under sweep/<study>/) are data, not
+documents, and are skipped.
 """
 
+import fnmatch
+import os
 import re
 import subprocess
 import sys
@@ -20,7 +35,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-DATA = ("sweep/runs/", "benchmarks/results/")
+RESULTS = "results/"
 
 FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
 HEADING = re.compile(r"^ {0,3}(#{1,6})[ \t]+(.*?)(?:[ \t]+#+)?[ \t]*$")
@@ -30,22 +45,102 @@ REFERENCE = re.compile(r"^ {0,3}\[[^\]]+\]:\s*<?(\S+?)>?(?:\s+.*)?$")
 SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*:")
 ISSUE = re.compile(r"\bissues?\s+#?\d+", re.IGNORECASE)
 
+# A number as the results write it: 0.086, -630, 1,746, 1.2e11. Not one glued to a word (v5, 1e-4
+# is a number, Hopper-v5 is not), nor the end of a range (the 5 of 1-5).
+NUMBER = r"-?\d+(?:,\d{3})*(?:\.\d+)?(?:e[+-]?\d+)?"
+INTERVAL = re.compile(rf"(?<![\w.,])({NUMBER}) \[({NUMBER}), ({NUMBER})\]")
+TOKEN = re.compile(rf"(?<![\w.,/-])({NUMBER})(?![\w.]\w|[\w])")
+RUN_COUNT = re.compile(r"(?<![\w.,])(\d+(?:,\d{3})*) runs\b")
 
-def repository_files():
-    """Tracked files and new ones git does not ignore, as paths relative to the root."""
-    out = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
-    return {line for line in out.splitlines() if (REPO / line).exists()}
+
+# The repository's files.
+
+
+def git_files(root):
+    """Tracked files and new ones git does not ignore, or None where git cannot tell (no .git, no
+    git)."""
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return {line for line in out.splitlines() if (root / line).exists()}
+
+
+def ignore_rules(root):
+    """The patterns of root/.gitignore as (pattern, folders only, anchored at the root)."""
+    path = root / ".gitignore"
+    if not path.is_file():
+        return []
+    rules = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        folder_only = line.endswith("/")
+        line = line.rstrip("/")
+        anchored = line.startswith("/") or "/" in line
+        rules.append((line.lstrip("/"), folder_only, anchored))
+    return rules
+
+
+def ignored(relative, is_folder, rules):
+    """Whether .gitignore's rules ignore the path (relative to the root, with / separators)."""
+    for pattern, folder_only, anchored in rules:
+        if folder_only and not is_folder:
+            continue
+        name = relative if anchored else relative.rsplit("/", 1)[-1]
+        if fnmatch.fnmatchcase(name, pattern):
+            return True
+    return False
+
+
+def walked_files(root):
+    """The files under root that git would list, found without git: .git and whatever .gitignore
+    ignores left out."""
+    rules = ignore_rules(root)
+    found = set()
+    for folder, subfolders, files in os.walk(root):
+        base = Path(folder).relative_to(root).as_posix()
+        base = "" if base == "." else base + "/"
+        subfolders[:] = [
+            d for d in subfolders if d != ".git" and not ignored(base + d, True, rules)
+        ]
+        found.update(
+            base + f for f in files if f != ".git" and not ignored(base + f, False, rules)
+        )
+    return found
+
+
+def repository_files(root=REPO):
+    files = git_files(root)
+    return walked_files(root) if files is None else files
+
+
+def is_run_data(path):
+    """Inside a run folder, or another folder of a study's inputs: sweep/<study>/..."""
+    return path.startswith("sweep/") and path.count("/") >= 2
+
+
+def is_generated(path):
+    return path.startswith(RESULTS) and Path(path).name != "README.md"
 
 
 FILES = repository_files()
 FOLDERS = {str(parent) for f in FILES for parent in Path(f).parents if str(parent) != "."}
-DOCUMENTS = sorted(f for f in FILES if f.endswith(".md") and not f.startswith(DATA))
+DOCUMENTS = sorted(
+    f for f in FILES if f.endswith(".md") and not is_run_data(f) and not is_generated(f)
+)
+GENERATED = sorted(f for f in FILES if is_generated(f) and f.endswith((".md", ".txt")))
+PAGES = sorted(f for f in DOCUMENTS if re.fullmatch(r"results/[^/]+/README\.md", f))
+
+
+# Reading Markdown.
 
 
 def outside_fences(text):
@@ -69,6 +164,10 @@ def prose_lines(text):
         yield number, CODE_SPAN.sub(lambda m: " " * len(m.group(0)), line)
 
 
+def read(path):
+    return (REPO / path).read_text(encoding="utf-8")
+
+
 def slug(heading):
     """GitHub's id for a heading's text (before the -1, -2 of repeated ids)."""
     text = re.sub(r"(`+)(.+?)\1", r"\2", heading)  # code spans keep their text
@@ -82,7 +181,7 @@ def slug(heading):
 def anchors(path):
     """Every heading id of a Markdown file, by GitHub's rule."""
     seen, ids = {}, set()
-    for _, line in outside_fences((REPO / path).read_text(encoding="utf-8")):
+    for _, line in outside_fences(read(path)):
         heading = HEADING.match(line)
         if heading:
             base = slug(heading.group(2))
@@ -94,7 +193,7 @@ def anchors(path):
 
 def links(path):
     """(line number, target) of every link and reference definition in a Markdown file."""
-    for number, line in prose_lines((REPO / path).read_text(encoding="utf-8")):
+    for number, line in prose_lines(read(path)):
         for match in LINK.finditer(line):
             yield number, match.group(2)
         reference = REFERENCE.match(line)
@@ -102,19 +201,26 @@ def links(path):
             yield number, reference.group(1)
 
 
+def resolve(path, file_part):
+    """The repository path a link's file part names from the document `path`, or None if it
+    points outside the repository."""
+    resolved = (REPO / path).parent / urllib.parse.unquote(file_part)
+    try:
+        return resolved.resolve().relative_to(REPO.resolve()).as_posix()
+    except ValueError:
+        return None
+
+
 def broken(path, target):
     """Why a link from the document `path` does not resolve, or None if it does."""
     if not target or SCHEME.match(target):
         return None
     file_part, _, anchor = target.partition("#")
-    file_part = urllib.parse.unquote(file_part)
     if file_part:
         if file_part.startswith("/"):
             return "an absolute path does not resolve on GitHub; use a relative one"
-        resolved = (REPO / path).parent / file_part
-        try:
-            relative = resolved.resolve().relative_to(REPO).as_posix()
-        except ValueError:
+        relative = resolve(path, file_part)
+        if relative is None:
             return "points outside the repository"
         if relative not in FILES and relative not in FOLDERS and relative != ".":
             return f"no such file or folder in the repository: {relative}"
@@ -147,16 +253,112 @@ PYTHON = sorted(p for p in FILES if p.endswith(".py") and p != "tests/test_docs.
 @pytest.mark.parametrize("path", DOCUMENTS + PYTHON)
 def test_no_issue_numbers(path):
     """A reader has the repository, not its issue tracker: documents name the thing itself."""
-    text = (REPO / path).read_text(encoding="utf-8")
     found = [
         f"{path}:{number}: {match.group(0)!r}"
-        for number, line in enumerate(text.splitlines(), 1)
+        for number, line in enumerate(read(path).splitlines(), 1)
         for match in ISSUE.finditer(line)
     ]
     assert not found, "\n".join(found)
 
 
-# The checker itself, on known cases.
+# The documents' numbers against the generated results.
+
+
+def generated_intervals():
+    return {triple for path in GENERATED for triple in INTERVAL.findall(read(path))}
+
+
+def untied_intervals(path, known):
+    """Each `x [lo, hi]` of a document's prose that no generated file holds."""
+    return [
+        f"{path}:{number}: {x} [{lo}, {hi}] is in no file under {RESULTS}"
+        for number, line in prose_lines(read(path))
+        for x, lo, hi in INTERVAL.findall(line)
+        if (x, lo, hi) not in known
+    ]
+
+
+@pytest.mark.parametrize("path", DOCUMENTS)
+def test_intervals_come_from_results(path):
+    problems = untied_intervals(path, generated_intervals())
+    assert not problems, "\n".join(problems)
+
+
+def run_folders(pattern):
+    """The committed run folders a code span names: a folder under sweep/ and every run folder in
+    it, at any depth, or a glob of run folders."""
+    pattern = pattern.rstrip("/")
+    folders = {f[: -len("/config.json")] for f in FILES if f.endswith("/config.json")}
+    return {
+        f for f in folders if fnmatch.fnmatchcase(f, pattern) or f.startswith(pattern + "/")
+    }
+
+
+def run_counts(text):
+    """(line number, count, the code span naming its runs or None) of every `N runs`."""
+    for number, line in outside_fences(text):
+        blanked = CODE_SPAN.sub(lambda m: " " * len(m.group(0)), line)
+        for match in RUN_COUNT.finditer(blanked):
+            span = CODE_SPAN.search(line, match.end())
+            named = span.group(2) if span else None
+            yield number, int(match.group(1).replace(",", "")), named
+
+
+def wrong_run_counts(path):
+    problems = []
+    for number, count, named in run_counts(read(path)):
+        if named is None or not named.startswith("sweep/"):
+            problems.append(f"{path}:{number}: {count} runs names no folder under sweep/ after it")
+        elif len(found := run_folders(named)) != count:
+            problems.append(f"{path}:{number}: {count} runs, but `{named}` holds {len(found)}")
+    return problems
+
+
+@pytest.mark.parametrize("path", DOCUMENTS)
+def test_run_counts_match_the_run_folders(path):
+    problems = wrong_run_counts(path)
+    assert not problems, "\n".join(problems)
+
+
+def page_sources(page):
+    """The generated files a study's page may take its numbers from: its own folder's and those
+    it links to."""
+    folder = str(Path(page).parent) + "/"
+    linked = {resolve(page, target.partition("#")[0]) for _, target in links(page)}
+    return [p for p in GENERATED if p.startswith(folder) or p in linked]
+
+
+def prose_numbers(text):
+    """(line number, number) of the prose: code, link targets and headings' anchors left out."""
+    for number, line in prose_lines(text):
+        line = LINK.sub(lambda m: m.group(1), line)
+        for token in TOKEN.findall(line):
+            yield number, token
+
+
+def foreign_numbers(page):
+    sources = page_sources(page)
+    known = {token for p in sources for token in TOKEN.findall(read(p))}
+    return [
+        f"{page}:{number}: {token} is in none of {', '.join(sources) or 'no generated file'}"
+        for number, token in prose_numbers(read(page))
+        if token not in known
+    ]
+
+
+def test_every_study_has_a_page():
+    studies = {p.split("/")[1] for p in GENERATED}
+    assert studies, f"no generated results under {RESULTS}"
+    assert {p.split("/")[1] for p in PAGES} == studies
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_pages_numbers_come_from_their_results(page):
+    problems = foreign_numbers(page)
+    assert not problems, "\n".join(problems)
+
+
+# The checkers themselves, on known cases.
 
 
 @pytest.mark.parametrize(
@@ -176,19 +378,38 @@ def test_slug(heading, expected):
     assert slug(heading) == expected
 
 
-def test_checker_catches_broken_links(tmp_path, monkeypatch):
+@pytest.fixture
+def repo(tmp_path, monkeypatch):
+    """A scratch repository root for the checkers, with the given files."""
+    module = sys.modules[__name__]
+    monkeypatch.setattr(module, "REPO", tmp_path)
+
+    def make(files):
+        for name, text in files.items():
+            (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / name).write_text(text)
+        found = walked_files(tmp_path)
+        monkeypatch.setattr(module, "FILES", found)
+        monkeypatch.setattr(
+            module, "FOLDERS", {str(p) for f in found for p in Path(f).parents if str(p) != "."}
+        )
+        monkeypatch.setattr(module, "GENERATED", sorted(f for f in found if is_generated(f)))
+        return tmp_path
+
+    return make
+
+
+def test_checker_catches_broken_links(repo):
     """A missing file, a missing anchor and a missing local anchor are reported; good links,
     repeated headings' ids, web links and links inside code are not."""
-    module = sys.modules[__name__]
-    doc = tmp_path / "doc.md"
-    doc.write_text(
-        "# Title\n\n## Part\n\n## Part\n\n```bash\n# not a heading\n[x](missing-in-code.md)\n```\n\n"
-        "[a](doc.md#part-1) [b](#title) [c](https://example.org/#nowhere) `[d](nowhere.md)`\n"
-        "[e](nowhere.md) [f](doc.md#nowhere) [g](#not-a-heading) [h](#part-2)\n"
+    repo(
+        {
+            "doc.md": "# Title\n\n## Part\n\n## Part\n\n```bash\n# not a heading\n"
+            "[x](missing-in-code.md)\n```\n\n"
+            "[a](doc.md#part-1) [b](#title) [c](https://example.org/#nowhere) `[d](nowhere.md)`\n"
+            "[e](nowhere.md) [f](doc.md#nowhere) [g](#not-a-heading) [h](#part-2)\n"
+        }
     )
-    monkeypatch.setattr(module, "REPO", tmp_path)
-    monkeypatch.setattr(module, "FILES", {"doc.md"})
-    monkeypatch.setattr(module, "FOLDERS", set())
     assert anchors("doc.md") == {"title", "part", "part-1"}
     problems = {target: broken("doc.md", target) for _, target in links("doc.md")}
     assert [t for t, why in problems.items() if why] == [
@@ -196,4 +417,68 @@ def test_checker_catches_broken_links(tmp_path, monkeypatch):
         "doc.md#nowhere",
         "#not-a-heading",
         "#part-2",
+    ]
+
+
+def test_walk_without_git_leaves_out_what_gitignore_ignores(repo):
+    root = repo(
+        {
+            ".gitignore": "# a comment\n__pycache__/\n/runs/\n*.egg-info/\nsweep.log\n",
+            "README.md": "x",
+            "a/__pycache__/m.pyc": "",
+            "a/m.py": "",
+            "runs/r/config.json": "",
+            "sweep/runs/r/config.json": "",
+            "sweep/sweep.log": "",
+            "p.egg-info/PKG-INFO": "",
+            ".git/HEAD": "",
+        }
+    )
+    assert git_files(root) is None  # not a git repository: the fallback is what is used
+    assert repository_files(root) == {
+        ".gitignore",
+        "README.md",
+        "a/m.py",
+        "sweep/runs/r/config.json",
+    }
+
+
+@pytest.mark.skipif(git_files(REPO) is None, reason="a source archive: git has nothing to compare")
+def test_walk_finds_what_git_lists():
+    """On this checkout the fallback finds every file git lists (git's cache may also list files
+    deleted since, which neither counts), so a source archive is checked as a clone is."""
+    walked = walked_files(REPO)
+    listed = git_files(REPO)
+    assert listed <= walked
+    documents = {f for f in walked - listed if f.endswith((".md", ".py"))}
+    assert not documents, f"found by walking, ignored by git: {sorted(documents)}"
+
+
+def test_checker_ties_numbers_to_results(repo):
+    """An interval or a page's number that no generated file holds is reported, and a run count
+    that does not match its folders or names none; those that match are not."""
+    repo(
+        {
+            "results/paper/results.md": "| 0.33 [0.21, 0.46] | 1,737 [1,246, 2,123] | seeds 1, 5 |",
+            "results/paper/README.md": "Here 0.33 [0.21, 0.46] and 1,737, in Hopper-v5, seeds 1-5."
+            " Not 0.34 [0.21, 0.46], nor 1,738. `--tau 0.001` is code.\n",
+            "sweep/paper/a__1/config.json": "{}",
+            "sweep/paper/b__1/config.json": "{}",
+            "sweep/paper/b__2/config.json": "{}",
+            "sweep/paper/nested/c__1/config.json": "{}",
+            "doc.md": "4 runs (`sweep/paper/`), 2 runs (`sweep/paper/b__*`), 3 runs"
+            " (`sweep/paper/`), 5 runs here `code`.\n```\n9 runs\n```\n",
+        }
+    )
+    known = generated_intervals()
+    assert untied_intervals("results/paper/README.md", known) == [
+        "results/paper/README.md:1: 0.34 [0.21, 0.46] is in no file under results/"
+    ]
+    assert [p.split(": ", 1)[1] for p in foreign_numbers("results/paper/README.md")] == [
+        "0.34 is in none of results/paper/results.md",
+        "1,738 is in none of results/paper/results.md",
+    ]
+    assert [p.split(": ", 1)[1] for p in wrong_run_counts("doc.md")] == [
+        "3 runs, but `sweep/paper/` holds 4",
+        "5 runs names no folder under sweep/ after it",
     ]
