@@ -1,6 +1,6 @@
 """Every figure and number of the comparison of the three scripts, from their run folders.
 
-    python plots/analyze.py sweep/runs --out plots/
+    python plots/analyze.py sweep/paper --out results/paper
 
 Writes into --out (default: _analysis inside the first folder given):
 

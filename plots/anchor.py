@@ -1,6 +1,6 @@
 """Our runs against an outside anchor: Tianshou's DDPG benchmark on the same three locomotion tasks.
 
-    python plots/anchor.py sweep/runs --out plots/
+    python plots/anchor.py sweep/paper --out results/paper
 
 Writes into --out:
 
@@ -31,7 +31,7 @@ task of each setting against that base (its own script's runs there): P(setting 
 largest mean critic loss of an episode so far (a critic that diverges shows there first). This is
 how the study of what separates the field runs from Tianshou's is read, one change at a time:
 
-    python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out plots/cause
+    python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out results/cause
 
 Bad input prints one line on stderr and exits with code 2.
 """
@@ -68,8 +68,8 @@ from run_folders import (  # noqa: E402
     usable_runs,
 )
 
-ANCHOR_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "anchor")
-# Our task -> the anchor's task (gym's v3 MuJoCo tasks; plots/anchor/README.md on how they differ).
+ANCHOR_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "anchor")
+# Our task -> the anchor's task (gym's v3 MuJoCo tasks; data/anchor/README.md on how they differ).
 ANCHOR_TASKS = {
     "Hopper-v5": "Hopper-v3",
     "Walker2d-v5": "Walker2d-v3",
@@ -313,7 +313,7 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
         f"Written by `{command}`. The anchor is Tianshou's DDPG on gym's v3 tasks, 10 seeds, "
         "a noise-free test of 10 episodes every 5,000 steps; its data, source, licence and "
         "how its setup differs from ours (hyperparameters, v3 against v5 tasks) are in "
-        f"[plots/anchor/README.md]({readme}). It is an outside check of scale, not a "
+        f"[data/anchor/README.md]({readme}). It is an outside check of scale, not a "
         "like-for-like rerun.",
         "",
         f"Steps are environment steps; the anchor's `env_step` is shifted by its "
@@ -452,7 +452,7 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
     parser.add_argument(
-        "--out", default="plots", help="folder for anchor.md, anchor.png and critic_loss.png"
+        "--out", default="results/anchor", help="folder for anchor.md, anchor.png and critic_loss.png"
     )
     parser.add_argument(
         "--include-running",

@@ -1,6 +1,6 @@
 """Teaching figure: what rank-based prioritized replay samples, and how it reweights.
 
-    python plots/per_sampling.py --out plots/per_sampling.png
+    python plots/per_sampling.py --out results/per_sampling/per_sampling.png
 
 Left: the probability of sampling the transition of rank k (rank 1 has the largest |TD error|),
 P(k) = k^-α / Σ_j j^-α over a buffer of N transitions (Schaul et al. 2016, Sec. 3.3), for a few
@@ -42,7 +42,7 @@ def importance_weights(probabilities, beta):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=10_000, help="transitions in the buffer (N)")
-    parser.add_argument("--out", default="plots/per_sampling.png", help="the PNG to write")
+    parser.add_argument("--out", default="results/per_sampling/per_sampling.png", help="the PNG to write")
     args = parser.parse_args()
     ranks = np.arange(1, args.n + 1)
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))

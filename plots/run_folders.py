@@ -45,7 +45,7 @@ POOL_IGNORES = {"seed", "runs_dir", "provenance", "capture_video", "save_model",
 
 # The project files each script imports besides itself, for the runs whose provenance predates
 # its "files" record (which then names only the script). Checked at the three script blobs of
-# the committed sweep/runs/ (`git cat-file -p BLOB | grep import`): the PER scripts import
+# the committed sweep/paper/ (`git cat-file -p BLOB | grep import`): the PER scripts import
 # sumtree.py, uniform none. Their blobs are the equivalence file's "legacy_files".
 LEGACY_IMPORTS = {"ddpg_per_proportional": ("sumtree.py",), "ddpg_per_rank": ("sumtree.py",)}
 

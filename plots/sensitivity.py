@@ -1,6 +1,6 @@
 """How much each variant's returns move when one hyperparameter moves from the scripts' defaults.
 
-    python plots/sensitivity.py sweep/runs sweep/sensitivity --out plots/sensitivity --seeds 1-5
+    python plots/sensitivity.py sweep/paper sweep/sensitivity --out results/sensitivity --seeds 1-5
 
 The paper claims that PER makes DDPG less sensitive to its hyperparameters. This tool reads run
 folders made at the scripts' defaults and at settings that change one flag from them, and writes
@@ -698,7 +698,7 @@ def parse_args(argv):
     """The command line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument("--out", default="plots/sensitivity", help="folder for the outputs")
+    parser.add_argument("--out", default="results/sensitivity", help="folder for the outputs")
     parser.add_argument(
         "--seeds", nargs="+", help="the seeds to use: 1-5, or 1 3 5, or 1-3 7 (default: all)"
     )

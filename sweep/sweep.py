@@ -134,7 +134,7 @@ class Preset:
 
 
 PRESETS = {
-    "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/runs", [
+    "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/paper", [
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),

@@ -378,7 +378,7 @@ def test_a_single_run_of_a_task_without_a_threshold_gives_its_curves_and_numbers
 
 def test_every_committed_run_has_provenance_without_uncommitted_changes():
     # So the committed analysis refuses no run for its provenance, and marks none as without.
-    configs = sorted((REPO / "sweep" / "runs").glob("*/config.json"))
+    configs = sorted((REPO / "sweep" / "paper").glob("*/config.json"))
     assert len(configs) >= 105
     for path in configs:
         provenance = json.loads(path.read_text()).get("provenance")

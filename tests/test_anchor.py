@@ -18,7 +18,7 @@ sys.path.insert(0, str(PLOTS))
 
 import anchor  # noqa: E402
 
-# Recorded from thu-ml/tianshou at 39acf2094d96268d92ebb54dcbfc3de76d702567 (plots/anchor/README.md):
+# Recorded from thu-ml/tianshou at 39acf2094d96268d92ebb54dcbfc3de76d702567 (data/anchor/README.md):
 # our file -> (git blob of the source path, sha256 of its bytes).
 SOURCE = {
     "tianshou_ddpg_Hopper-v3.csv": (
@@ -43,7 +43,7 @@ ENV = "Hopper-v5"  # the task of the synthetic runs; its anchor is Hopper-v3
 
 @pytest.mark.parametrize("name", sorted(SOURCE))
 def test_committed_files_are_the_sources_bytes(name):
-    data = (PLOTS / "anchor" / name).read_bytes()
+    data = (PLOTS.parent / "data" / "anchor" / name).read_bytes()
     blob, sha256 = SOURCE[name]
     assert hashlib.sha256(data).hexdigest() == sha256
     assert hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest() == blob  # git hash-object
