@@ -329,9 +329,11 @@ def page_sources(page):
 
 
 def prose_numbers(text):
-    """(line number, number) of the prose: code, link targets and headings' anchors left out."""
+    """(line number, number) of the prose: code, link targets and run counts (checked against
+    the run folders instead) left out."""
     for number, line in prose_lines(text):
         line = LINK.sub(lambda m: m.group(1), line)
+        line = RUN_COUNT.sub(" runs", line)
         for token in TOKEN.findall(line):
             yield number, token
 
