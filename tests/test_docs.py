@@ -295,11 +295,14 @@ def run_folders(pattern):
 
 
 def run_counts(text):
-    """(line number, count, the code span naming its runs or None) of every `N runs`."""
-    for number, line in outside_fences(text):
+    """(line number, count, the code span naming its runs or None) of every `N runs`: the first
+    code span after it on its line, or on the next line where the text wraps."""
+    lines = list(outside_fences(text))
+    for i, (number, line) in enumerate(lines):
         blanked = CODE_SPAN.sub(lambda m: " " * len(m.group(0)), line)
+        after = "" if i + 1 == len(lines) or lines[i + 1][0] != number + 1 else lines[i + 1][1]
         for match in RUN_COUNT.finditer(blanked):
-            span = CODE_SPAN.search(line, match.end())
+            span = CODE_SPAN.search(line[match.end() :] + "\n" + after)
             named = span.group(2) if span else None
             yield number, int(match.group(1).replace(",", "")), named
 
@@ -469,7 +472,8 @@ def test_checker_ties_numbers_to_results(repo):
             "sweep/paper/b__2/config.json": "{}",
             "sweep/paper/nested/c__1/config.json": "{}",
             "doc.md": "4 runs (`sweep/paper/`), 2 runs (`sweep/paper/b__*`), 3 runs"
-            " (`sweep/paper/`), 5 runs here `code`.\n```\n9 runs\n```\n",
+            " (`sweep/paper/`), 5 runs here `code`, 4 runs\n(`sweep/paper/`) wrapped, 1 runs\n\n"
+            "`sweep/paper/` a paragraph too far.\n```\n9 runs\n```\n",
         }
     )
     known = generated_intervals()
@@ -483,4 +487,5 @@ def test_checker_ties_numbers_to_results(repo):
     assert [p.split(": ", 1)[1] for p in wrong_run_counts("doc.md")] == [
         "3 runs, but `sweep/paper/` holds 4",
         "5 runs names no folder under sweep/ after it",
+        "1 runs names no folder under sweep/ after it",
     ]
