@@ -50,7 +50,8 @@ ISSUE = re.compile(r"\bissues?\s+#?\d+", re.IGNORECASE)
 NUMBER = r"-?\d+(?:,\d{3})*(?:\.\d+)?(?:e[+-]?\d+)?"
 INTERVAL = re.compile(rf"(?<![\w.,])({NUMBER}) \[({NUMBER}), ({NUMBER})\]")
 TOKEN = re.compile(rf"(?<![\w.,/-])({NUMBER})(?![\w.]\w|[\w])")
-RUN_COUNT = re.compile(r"(?<![\w.,])(\d+(?:,\d{3})*) runs\b")
+# A run count, not a part of one ("5 of 10 runs" counts a finding, not a study's runs).
+RUN_COUNT = re.compile(r"(?<![\w.,])(?<!\bof )(\d+(?:,\d{3})*) runs\b")
 
 
 # The repository's files.
@@ -352,9 +353,14 @@ def foreign_numbers(page):
 
 
 def test_every_study_has_a_page():
-    studies = {p.split("/")[1] for p in GENERATED}
-    assert studies, f"no generated results under {RESULTS}"
-    assert {p.split("/")[1] for p in PAGES} == studies
+    """A study with runs under sweep/<study>/ and results under results/<study>/ has its page
+    there, and every page has results beside it."""
+    results = {p.split("/")[1] for p in GENERATED}
+    with_runs = {s for s in results if any(f.startswith(f"sweep/{s}/") for f in FILES)}
+    assert with_runs, f"no study with both runs and results under {RESULTS}"
+    pages = {p.split("/")[1] for p in PAGES}
+    assert with_runs <= pages, f"studies without a page: {sorted(with_runs - pages)}"
+    assert pages <= results, f"pages without results: {sorted(pages - results)}"
 
 
 @pytest.mark.parametrize("page", PAGES)
@@ -473,7 +479,7 @@ def test_checker_ties_numbers_to_results(repo):
             "sweep/paper/nested/c__1/config.json": "{}",
             "doc.md": "4 runs (`sweep/paper/`), 2 runs (`sweep/paper/b__*`), 3 runs"
             " (`sweep/paper/`), 5 runs here `code`, 4 runs\n(`sweep/paper/`) wrapped, 1 runs\n\n"
-            "`sweep/paper/` a paragraph too far.\n```\n9 runs\n```\n",
+            "`sweep/paper/` a paragraph too far, 3 of 4 runs a part.\n```\n9 runs\n```\n",
         }
     )
     known = generated_intervals()
