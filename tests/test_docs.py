@@ -112,9 +112,7 @@ def walked_files(root):
         subfolders[:] = [
             d for d in subfolders if d != ".git" and not ignored(base + d, True, rules)
         ]
-        found.update(
-            base + f for f in files if f != ".git" and not ignored(base + f, False, rules)
-        )
+        found.update(base + f for f in files if f != ".git" and not ignored(base + f, False, rules))
     return found
 
 
@@ -290,9 +288,7 @@ def run_folders(pattern):
     it, at any depth, or a glob of run folders."""
     pattern = pattern.rstrip("/")
     folders = {f[: -len("/config.json")] for f in FILES if f.endswith("/config.json")}
-    return {
-        f for f in folders if fnmatch.fnmatchcase(f, pattern) or f.startswith(pattern + "/")
-    }
+    return {f for f in folders if fnmatch.fnmatchcase(f, pattern) or f.startswith(pattern + "/")}
 
 
 def run_counts(text):
