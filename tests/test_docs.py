@@ -13,9 +13,10 @@ Numbers. The generated results are the files under results/ other than its READM
 are documents. In every document:
 - every interval written `x [lo, hi]` is, as the same three strings, an interval of some
   generated file;
-- every run count written `N runs` names its runs in the first code span after it on its line, a
-  folder or glob under sweep/ (`sweep/field/*__ddpg_per_*`), and that many committed run folders
-  (folders with a config.json) lie there.
+- every run count written `N runs` or `N <one or two words> runs` (not `k of N runs`, a finding)
+  names its runs in the first code span after it, on its line or the next: a folder or a glob
+  under sweep/ (`sweep/field/*__ddpg_per_*`), where that many committed run folders (folders with
+  a config.json) lie.
 A study's page results/<study>/README.md goes further: every number of its prose (outside code)
 is a number of a generated file of its own folder or of one it links to.
 
@@ -50,8 +51,8 @@ ISSUE = re.compile(r"\bissues?\s+#?\d+", re.IGNORECASE)
 NUMBER = r"-?\d+(?:,\d{3})*(?:\.\d+)?(?:e[+-]?\d+)?"
 INTERVAL = re.compile(rf"(?<![\w.,])({NUMBER}) \[({NUMBER}), ({NUMBER})\]")
 TOKEN = re.compile(rf"(?<![\w.,/-])({NUMBER})(?![\w.]\w|[\w])")
-# A run count, not a part of one ("5 of 10 runs" counts a finding, not a study's runs).
-RUN_COUNT = re.compile(r"(?<![\w.,])(?<!\bof )(\d+(?:,\d{3})*) runs\b")
+# A run count, "45 runs" or "30 PER runs", not a part of one ("5 of 10 runs" is a finding).
+RUN_COUNT = re.compile(r"(?<![\w.,])(?<!\bof )(\d+(?:,\d{3})*) (?:[A-Za-z][\w-]* ){0,2}runs\b")
 
 
 # The repository's files.
@@ -473,7 +474,7 @@ def test_checker_ties_numbers_to_results(repo):
             "sweep/paper/b__1/config.json": "{}",
             "sweep/paper/b__2/config.json": "{}",
             "sweep/paper/nested/c__1/config.json": "{}",
-            "doc.md": "4 runs (`sweep/paper/`), 2 runs (`sweep/paper/b__*`), 3 runs"
+            "doc.md": "4 runs (`sweep/paper/`), 2 b runs (`sweep/paper/b__*`), 3 runs"
             " (`sweep/paper/`), 5 runs here `code`, 4 runs\n(`sweep/paper/`) wrapped, 1 runs\n\n"
             "`sweep/paper/` a paragraph too far, 3 of 4 runs a part.\n```\n9 runs\n```\n",
         }
