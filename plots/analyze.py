@@ -1,6 +1,6 @@
 """Every figure and number of the comparison of the three scripts, from their run folders.
 
-    python plots/analyze.py sweep/paper --out results/paper
+    python -m plots analyze sweep/paper --out results/paper
 
 Writes into --out (default: _analysis inside the first folder given):
 
@@ -24,64 +24,33 @@ stratified bootstrap, probability of improvement) are in estimators.py, and plot
 what each number means. Bad input prints one line on stderr and exits with code 2.
 """
 
-import argparse
 import json
 import os
-import shlex
 import sys
 
 import numpy as np
 
-import figures
-from estimators import (
-    average_probability_of_improvement,
-    pooled_iqm,
-    pooled_mean,
-    stratified_bootstrap_ci,
+from plots import cli, figures
+from plots.estimators import average_probability_of_improvement, pooled_iqm, pooled_mean
+from plots.measures import (
+    BASELINE,
+    FINAL_EVALS,
+    THRESHOLDS,
+    VARIANTS,
+    area_under_curve,
+    cell,
+    episodes_trained,
+    estimate,
+    final_return,
+    first_reach,
+    improvement_cell,
+    in_order,
+    mean_drop,
+    summarize,
 )
-from run_folders import (
-    EQUIVALENCES,
-    EquivalenceError,
-    episodes_finished,
-    find_run_dirs,
-    pool_runs,
-    read_equivalences,
-)
+from plots.run_folders import episodes_finished, pool_by
 
-VARIANTS = {
-    "ddpg_uniform": "uniform",
-    "ddpg_per_proportional": "PER, proportional",
-    "ddpg_per_rank": "PER, rank-based",
-}
-BASELINE = "ddpg_uniform"
-
-# The return a run must first reach, per task, for "steps / episodes to threshold", and why.
-THRESHOLDS = {
-    "InvertedPendulum-v5": (
-        900,
-        "90% of the maximum, 1000: the pole stays up in (nearly) every evaluation episode",
-    ),
-    "InvertedDoublePendulum-v5": (
-        9000,
-        "96% of the maximum, about 9360: balanced for the whole episode (as in the learning check)",
-    ),
-    "Hopper-v5": (
-        2000,
-        "the paper's average for PER (Sec. 3.2); twice the ~1000 that standing still earns",
-    ),
-    "Walker2d-v5": (
-        1500,
-        "above the ~1000 that standing still earns (healthy reward 1 a step): it needs walking; "
-        "the paper's 800 for PER is reached by standing 800 steps",
-    ),
-    "HalfCheetah-v5": (
-        3000,
-        "a forward speed of about 3 a step over the 1000 steps (no healthy reward); about a third "
-        "of published DDPG returns at 1M steps (8577, 10374)",
-    ),
-}
 MIN_SEEDS = 5  # default of --min-seeds: the fewest seeds a task of the paper grid gets
-FINAL_EVALS = 3  # the final return is the mean of a run's last 3 evaluations
 REACHED_AT = (0.25, 0.5, 0.75, 1.0)  # the fractions of the budget of the "reached" table
 # progress.csv columns summarised per run over the second half of training: (column, heading).
 DIAGNOSTICS = [
@@ -100,57 +69,6 @@ RUN_MAXIMA = [
     # the critic loss; PER's weights are at most 1, so its loss is at most the unweighted one
     ("largest_loss", "qf_loss", "largest critic loss"),
 ]
-
-
-def fail(message):
-    """Bad input: one line on stderr, exit code 2."""
-    print(f"error: {message}", file=sys.stderr)
-    sys.exit(2)
-
-
-def in_order(pools):
-    """The pools with the tasks sorted and each task's variants in table order: uniform,
-    proportional, rank, then any other script by name."""
-    rank = {script: i for i, script in enumerate(VARIANTS)}
-    return {
-        env_id: dict(
-            sorted(pools[env_id].items(), key=lambda item: (rank.get(item[0], 9), item[0]))
-        )
-        for env_id in sorted(pools)
-    }
-
-
-def final_return(run):
-    """Mean return of the run's last FINAL_EVALS evaluations."""
-    return float(np.mean(run.evals["eval_return_mean"][-FINAL_EVALS:]))
-
-
-def area_under_curve(run):
-    """The area under the evaluation curve divided by its length: the mean evaluation return over
-    the run, each evaluation weighing the same (they are evenly spaced)."""
-    return float(np.mean(run.evals["eval_return_mean"]))
-
-
-def mean_drop(run):
-    """Stability: the mean, over the evaluations, of how far each lies below the best before it
-    (0 for a curve that never falls)."""
-    returns = run.evals["eval_return_mean"]
-    return float(np.mean(np.maximum.accumulate(returns) - returns))
-
-
-def episodes_trained(run):
-    """How many training episodes the run finished (progress.csv has a row per episode)."""
-    return float(len(run.progress["global_step"]))
-
-
-def first_reach(run, threshold):
-    """(steps, episodes, reached): when the evaluation return first reached `threshold`. A run
-    that never reaches it counts as its whole budget: total_timesteps and all its episodes."""
-    hits = np.flatnonzero(run.evals["eval_return_mean"] >= threshold)
-    if len(hits) == 0:
-        return float(run.config["total_timesteps"]), episodes_trained(run), False
-    step = run.evals["global_step"][hits[0]]
-    return float(step), float(episodes_finished(run, step)), True
 
 
 def second_half_mean(run, column):
@@ -193,35 +111,6 @@ def run_record(run, threshold):
     return record
 
 
-def estimate(statistic, *samples, reps, seed):
-    """(point, CI low, CI high) of `statistic(*samples)`, each sample a list of tasks' runs. The
-    CI is the 95% stratified bootstrap, except for a sample of one run in every task: resampling
-    one run gives it back every time, so its interval would be a point. Low and high are then NaN."""
-    if any(all(len(task) == 1 for task in sample) for sample in samples):
-        return float(statistic(*samples)), np.nan, np.nan
-    return tuple(map(float, stratified_bootstrap_ci(statistic, *samples, reps=reps, seed=seed)))
-
-
-def summarize(values, reps, seed):
-    """(IQM across seeds, CI low, CI high) of per-run values, or None when none is finite (one
-    task: the only stratum)."""
-    values = np.asarray(values, dtype=float)
-    values = values[np.isfinite(values)]
-    if len(values) == 0:
-        return None
-    return estimate(pooled_iqm, [values], reps=reps, seed=seed)
-
-
-def cell(summary, digits=0):
-    """'IQM [low, high]' with thousands separators, 'IQM (no CI: 1 seed)', or 'n/a'."""
-    if summary is None:
-        return "n/a"
-    point, low, high = summary
-    if np.isnan(low):
-        return f"{point:,.{digits}f} (no CI: 1 seed)"
-    return f"{point:,.{digits}f} [{low:,.{digits}f}, {high:,.{digits}f}]"
-
-
 def records_by_task(pools):
     """{env_id: {script: [run_record per seed]}}."""
     return {
@@ -253,15 +142,6 @@ def task_table(env_id, runs_by_script, records, reps, seed):
             cells.append(f"{sum(r['reached'] for r in rows)}/{len(rows)}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def improvement_cell(per_tasks, uniform_tasks, reps, seed):
-    """'P [low, high]': PER's probability of improvement over uniform, averaged over the given
-    tasks, with its 95% CI (seeds resampled per task and per variant independently)."""
-    interval = estimate(
-        average_probability_of_improvement, per_tasks, uniform_tasks, reps=reps, seed=seed
-    )
-    return cell(interval, digits=2)
 
 
 # The columns of the improvement table: (record key, sign, heading). The sign makes "higher is
@@ -670,14 +550,8 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
 
 
 def parse_args(argv):
-    """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument(
-        "--out",
-        help="folder for results.md and the figures (default: _analysis in the first folder, "
-        "which is not scanned for runs)",
-    )
+    """The command line; bad input fails with one line."""
+    parser = cli.report_parser(__doc__.splitlines()[0], "results.md and the figures")
     parser.add_argument(
         "--diagnostics-env", help="task of replay_diagnostics.png (default: the first that logs it)"
     )
@@ -687,41 +561,26 @@ def parse_args(argv):
         default=MIN_SEEDS,
         help="fewest seeds of each variant for a task to count in the 'all tasks' rows",
     )
-    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
     args = parser.parse_args(argv)
-    args.out = args.out or os.path.join(args.folders[0], "_analysis")
+    cli.check_report(args)
+    if args.min_seeds < 1:
+        cli.fail(f"--min-seeds must be at least 1, got {args.min_seeds}")
     return args
 
 
-def check_args(args):
-    """Bad input on the command line: fail with one line."""
-    missing = [folder for folder in args.folders if not os.path.isdir(folder)]
-    if missing:
-        fail(f"no such folder: {missing[0]}")
-    if args.reps < 1:
-        fail(f"--reps must be at least 1, got {args.reps}")
-    if args.min_seeds < 1:
-        fail(f"--min-seeds must be at least 1, got {args.min_seeds}")
-    if not find_run_dirs(args.folders):
-        fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
-
-
 def read_pools(folders):
-    """The pooled runs, in table order; the refused runs and the warnings named on stderr."""
-    try:
-        equivalences = read_equivalences(EQUIVALENCES)
-    except EquivalenceError as error:
-        fail(f"{os.path.relpath(EQUIVALENCES)}: {error}")
-    pools, refused = pool_runs(folders, equivalences)
-    pools = in_order(pools)
-    for path, reason in refused:
-        print(f"skip {path}: {reason}", file=sys.stderr)
+    """The pooled runs, in table order, and the refused runs; both named on stderr, with the
+    warnings."""
+    runs, refused = cli.usable(folders)
+    pools, left_out = pool_by(runs, lambda run: (run.env_id, run.script))
+    cli.skip_lines(left_out)
+    by_task = {}
+    for (env_id, script), pooled in pools.items():
+        by_task.setdefault(env_id, {})[script] = pooled
+    pools = in_order(by_task)
     for line in flag_warnings(pools) + unprovenanced_warnings(pools):
         print(f"warning: {line}", file=sys.stderr)
-    if not pools:
-        fail(f"all {len(refused)} run folders were refused (reasons above)")
-    return pools, refused
+    return pools, refused + left_out
 
 
 def write_figures(pools, out, diagnostics_env, reps, seed):
@@ -730,12 +589,10 @@ def write_figures(pools, out, diagnostics_env, reps, seed):
     thresholds = {env: value for env, (value, _) in THRESHOLDS.items()}
     curves = os.path.join(out, "learning_curves.png")
     figures.learning_curves(pools, thresholds, VARIANTS, curves, reps, seed)
-    print(f"wrote {curves}")
     reached = reach_curves(pools, records_by_task(pools))
     if reached:
         path = os.path.join(out, "threshold_reached.png")
         figures.threshold_reached(reached, VARIANTS, path, reps, seed)
-        print(f"wrote {path}")
     else:
         print("no task has a threshold: no threshold_reached.png", file=sys.stderr)
     if diagnostics_env is None:
@@ -745,31 +602,19 @@ def write_figures(pools, out, diagnostics_env, reps, seed):
     figures.replay_diagnostics(
         pools[diagnostics_env], diagnostics_env, VARIANTS, diagnostics, reps, seed
     )
-    print(f"wrote {diagnostics}")
 
 
-def main(argv=None):
+def main(argv):
     """Read, pool, and write the table and the figures."""
-    argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
-    check_args(args)
     pools, refused = read_pools(args.folders)
     diagnostics_env = args.diagnostics_env or figures.first_with_diagnostics(pools)
     if args.diagnostics_env and args.diagnostics_env not in pools:
-        fail(
+        cli.fail(
             f"--diagnostics-env {args.diagnostics_env}: no usable runs (tasks: {', '.join(pools)})"
         )
-    os.makedirs(args.out, exist_ok=True)
-    command = shlex.join(["python", "plots/analyze.py", *argv])
-    results = os.path.join(args.out, "results.md")
-    with open(results + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(
-            results_markdown(pools, refused, command, args.reps, args.seed, args.min_seeds) + "\n"
-        )
-    os.replace(results + ".part", results)
-    print(f"wrote {results}")
+    cli.make_out(args.out)
+    command = cli.command_line("analyze", argv)
+    text = results_markdown(pools, refused, command, args.reps, args.seed, args.min_seeds)
+    cli.write_text(os.path.join(args.out, "results.md"), text + "\n")
     write_figures(pools, args.out, diagnostics_env, args.reps, args.seed)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,6 @@
 """Our runs against an outside anchor: Tianshou's DDPG benchmark on the same three locomotion tasks.
 
-    python plots/anchor.py sweep/paper --out results/paper
+    python -m plots anchor sweep/paper --out results/paper
 
 Writes into --out:
 
@@ -31,44 +31,38 @@ task of each setting against that base (its own script's runs there): P(setting 
 largest mean critic loss of an episode so far (a critic that diverges shows there first). This is
 how the study of what separates the field runs from Tianshou's is read, one change at a time:
 
-    python plots/anchor.py sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out results/cause
+    python -m plots anchor sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out results/cause
 
 Bad input prints one line on stderr and exits with code 2.
 """
 
-import argparse
 import dataclasses
 import json
 import os
-import shlex
 import sys
 from collections import defaultdict
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import figures  # noqa: E402
-from analyze import VARIANTS, cell, fail  # noqa: E402
-from estimators import (  # noqa: E402
+from plots import cli, figures
+from plots.estimators import (
     average_probability_of_improvement,
     pooled_iqm,
     stratified_bootstrap_ci,
 )
-from run_folders import (  # noqa: E402
-    EquivalenceError,
+from plots.measures import VARIANTS, cell
+from plots.provenance import ROOT
+from plots.run_folders import (
     flag_option,
     pool_by,
     pool_runs,
     read_columns,
-    read_equivalences,
     refusal,
     usable_runs,
 )
 
-ANCHOR_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "anchor")
+ANCHOR_DIR = str(ROOT / "data" / "anchor")
 # Our task -> the anchor's task (gym's v3 MuJoCo tasks; data/anchor/README.md on how they differ).
 ANCHOR_TASKS = {
     "Hopper-v5": "Hopper-v3",
@@ -122,10 +116,10 @@ def load_anchor(anchor_env_id, path=None):
 def refusal_so_far(run):
     """run_folders.refusal for a run judged as if it had been meant to stop where it is: every
     check but completeness."""
-    steps = run.evals["global_step"]
-    reached = int(steps[-1]) if len(steps) else 0
-    as_finished = dataclasses.replace(run, config={**run.config, "total_timesteps": reached})
-    return refusal(as_finished) if reached else "eval.csv is empty"
+    if len(run.evals["global_step"]) == 0:
+        return "eval.csv is empty"
+    reason = refusal(run)
+    return None if reason and reason.startswith("incomplete:") else reason
 
 
 def with_running(folders):
@@ -302,7 +296,7 @@ def base_tables(pools, steps, reps, seed):
     return lines
 
 
-def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots", base=None):
+def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out=".", base=None):
     """anchor.md, to be written into the folder out: the per-task tables, then P(ours >
     Tianshou) averaged over the tasks; with base (the folder of the base runs), each setting
     against the base. `pools`: {env_id: {variant or setting: runs}}."""
@@ -310,7 +304,7 @@ def markdown(pools, anchors, command, reps, seed, steps=CHECK_STEPS, out="plots"
     lines = [
         "# Our DDPG against Tianshou's DDPG benchmark",
         "",
-        f"Written by `{command}`. The anchor is Tianshou's DDPG on gym's v3 tasks, 10 seeds, "
+        f"Made by `{command}`. The anchor is Tianshou's DDPG on gym's v3 tasks, 10 seeds, "
         "a noise-free test of 10 episodes every 5,000 steps; its data, source, licence and "
         "how its setup differs from ours (hyperparameters, v3 against v5 tasks) are in "
         f"[data/anchor/README.md]({readme}). It is an outside check of scale, not a "
@@ -412,8 +406,7 @@ def figure(pools, anchors, path, reps, seed, up_to=None):
             ax.legend(fontsize=8)
     fig.suptitle("Ours against Tianshou's DDPG: IQM across seeds, shaded: 95% bootstrap CI")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path)
 
 
 def critic_figure(pools, path, step):
@@ -443,17 +436,12 @@ def critic_figure(pools, path, step):
     fig.suptitle("Each run's return against its critic's largest loss")
     legend_rows = (len(handles) + 1) // 2
     fig.tight_layout(rect=(0, 0.04 + 0.032 * legend_rows, 1, 1))  # room for the legend below
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path)
 
 
 def parse_args(argv):
-    """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument(
-        "--out", default="results/anchor", help="folder for anchor.md, anchor.png and critic_loss.png"
-    )
+    """The command line; bad input fails with one line."""
+    parser = cli.report_parser(__doc__.splitlines()[0], "anchor.md, anchor.png and critic_loss.png")
     parser.add_argument(
         "--include-running",
         action="store_true",
@@ -471,30 +459,19 @@ def parse_args(argv):
         metavar="FOLDER",
         help="pool every setting on its own and compare each with the runs below FOLDER",
     )
-    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
-    return parser.parse_args(argv)
-
-
-def main(argv=None):
-    """Read the anchor and our runs, write anchor.md, anchor.png and critic_loss.png."""
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    missing = [folder for folder in args.folders if not os.path.isdir(folder)]
-    if missing:
-        fail(f"no such folder: {missing[0]}")
-    if args.reps < 1:
-        fail(f"--reps must be at least 1, got {args.reps}")
+    args = parser.parse_args(argv)
+    cli.check_report(args)
     if any(step < 1 for step in args.steps):
-        fail(f"--steps must be positive, got {' '.join(map(str, args.steps))}")
-    if args.base and not any(
-        os.path.abspath(args.base) == os.path.abspath(f) for f in args.folders
-    ):
-        fail(f"--base {args.base}: not one of the folders given")
-    try:
-        equivalences = read_equivalences()
-    except EquivalenceError as error:
-        fail(str(error))
+        cli.fail(f"--steps must be positive, got {' '.join(map(str, args.steps))}")
+    if args.base and not any(os.path.abspath(args.base) == os.path.abspath(f) for f in args.folders):
+        cli.fail(f"--base {args.base}: not one of the folders given")
+    return args
+
+
+def main(argv):
+    """Read the anchor and our runs, write anchor.md, anchor.png and critic_loss.png."""
+    args = parse_args(argv)
+    equivalences = cli.equivalences()
     folders = with_running(args.folders) if args.include_running else args.folders
     judge = refusal_so_far if args.include_running else refusal
     if args.base:
@@ -502,35 +479,21 @@ def main(argv=None):
     else:
         pools, refused = pool_runs(folders, equivalences, judge)
         pools = variant_pools(pools)
-    for path, reason in refused:
-        print(f"skip {path}: {reason}", file=sys.stderr)
+    cli.skip_lines(refused)
     pools = anchored_pools(pools)
     if not pools:
-        fail(
+        cli.fail(
             f"no usable runs of {', '.join(ANCHOR_TASKS)} below {' '.join(args.folders)}"
             + (" (unfinished runs need --include-running)" if not args.include_running else "")
         )
     try:
         anchors = {env_id: load_anchor(ANCHOR_TASKS[env_id]) for env_id in pools}
     except AnchorError as error:
-        fail(str(error))
-    os.makedirs(args.out, exist_ok=True)
-    command = shlex.join(["python", "plots/anchor.py", *argv])
-    table = os.path.join(args.out, "anchor.md")
-    with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
-        text = markdown(
-            pools, anchors, command, args.reps, args.seed, args.steps, args.out, args.base
-        )
-        f.write(text + "\n")
-    os.replace(table + ".part", table)
-    print(f"wrote {table}")
-    curves = os.path.join(args.out, "anchor.png")
-    figure(pools, anchors, curves, args.reps, args.seed, max(args.steps) if args.base else None)
-    print(f"wrote {curves}")
-    losses = os.path.join(args.out, "critic_loss.png")
-    critic_figure(pools, losses, max(args.steps))
-    print(f"wrote {losses}")
-
-
-if __name__ == "__main__":
-    main()
+        cli.fail(str(error))
+    cli.make_out(args.out)
+    command = cli.command_line("anchor", argv)
+    text = markdown(pools, anchors, command, args.reps, args.seed, args.steps, args.out, args.base)
+    cli.write_text(os.path.join(args.out, "anchor.md"), text + "\n")
+    up_to = max(args.steps) if args.base else None
+    figure(pools, anchors, os.path.join(args.out, "anchor.png"), args.reps, args.seed, up_to)
+    critic_figure(pools, os.path.join(args.out, "critic_loss.png"), max(args.steps))

@@ -8,19 +8,20 @@ the analysis's own function and `--reps` resamples, and counts how often the int
 distribution's IQM: normal scores, and bimodal ones, like a task on which some seeds learn and
 the others fail.
 
-    python plots/bootstrap_coverage.py
+    python -m plots bootstrap-coverage --out results/bootstrap_coverage
 
-prints the coverage for n = 5 and 10 (the seeds of the long and the short tasks) with its
-standard error; plots/README.md quotes it.
+writes coverage.md: the coverage for n = 5 and 10 (the seeds of the long and the short tasks)
+with its standard error; plots/README.md quotes it.
 """
 
-import argparse
+import os
 
 import numpy as np
 from scipy.optimize import brentq
 from scipy.stats import norm
 
-from estimators import pooled_iqm, stratified_bootstrap_ci
+from plots import cli
+from plots.estimators import pooled_iqm, stratified_bootstrap_ci
 
 SEEDS = (5, 10)
 # Mixtures of normals of standard deviation 1: (weights, means). The bimodal one is like a task
@@ -64,19 +65,28 @@ def coverage(mixture, n, trials, reps, seed=0):
     return hits / trials
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv):
+    parser = cli.Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="results/bootstrap_coverage", help="folder for coverage.md")
     parser.add_argument("--trials", type=int, default=4000, help="samples per cell")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
-    args = parser.parse_args()
-    print("| seeds | distribution | coverage of the nominal 95% interval |")
-    print("|---:|---|---:|")
+    args = parser.parse_args(argv)
+    if args.trials < 1 or args.reps < 1:
+        cli.fail("--trials and --reps must be at least 1")
+    cli.make_out(args.out)
+    lines = [
+        "# How often the nominal 95% interval holds the true IQM",
+        "",
+        f"Made by `{cli.command_line('bootstrap-coverage', argv)}`: {args.trials} samples a cell, "
+        f"{args.reps} resamples an interval.",
+        "",
+        "| seeds | distribution | coverage of the nominal 95% interval |",
+        "|---:|---|---:|",
+    ]
     for n in SEEDS:
         for name, mixture in DISTRIBUTIONS.items():
             covered = coverage(mixture, n, args.trials, args.reps)
             error = np.sqrt(covered * (1 - covered) / args.trials)
-            print(f"| {n} | {name} | {covered:.1%} ± {error:.1%} |")
-
-
-if __name__ == "__main__":
-    main()
+            lines.append(f"| {n} | {name} | {covered:.1%} ± {error:.1%} |")
+    print("\n".join(lines[4:]))
+    cli.write_text(os.path.join(args.out, "coverage.md"), "\n".join(lines) + "\n")

@@ -1,6 +1,6 @@
 """Which of a run's evaluations were played by an actor stuck at one corner of the action box.
 
-    python plots/corner_policy.py sweep/field/Walker2d-v5__ddpg_uniform__3__*/
+    python -m plots corner-policy sweep/field/Walker2d-v5__ddpg_uniform__3__*/
 
 A tanh actor whose last layer's outputs grow past about 9 in size returns exactly its bounds in
 float32, whatever the state: it plays one constant action, a corner of the action box. A run
@@ -8,8 +8,8 @@ needs no saved model to show this, because its evaluations replay: the evaluatio
 seeded `seed + 1` and plays `eval_episodes` noise-free episodes each time. For each corner
 (2^action_dim of them), this plays the episodes of every evaluation in the log with that constant
 action and reports the evaluations whose logged mean return it reproduces exactly, to the last
-bit. The corner's action is computed by the scripts' own Actor with its last layer's weights
-zeroed and its biases at ±20.
+bit. The corner's action is what the scripts' Actor computes with its last layer's weights
+zeroed and its biases at ±20: tanh(±20) scaled and shifted onto the action box, in float32.
 
 Each corner replays the evaluation environment from its seeding, episode by episode. Once one
 of an evaluation's episodes returns outside the evaluation's logged minimum and maximum, the
@@ -24,20 +24,16 @@ folder, no readable config.json or eval.csv, a task that cannot be made, `--work
 prints one line on stderr and exits with code 2.
 """
 
-import argparse
 import itertools
 import multiprocessing
 import os
-import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-# These are the same text in all three scripts (tests/test_diff.py holds them to it).
-from ddpg_uniform import Actor, bad_input, check_env, make_env  # noqa: E402
-from run_folders import RunError, read_columns, read_config  # noqa: E402
+from plots import cli, envs
+from plots.run_folders import RunError, read_columns, read_config
 
 SATURATED = 20.0  # tanh(20) is 1.0 in float32
 
@@ -65,20 +61,19 @@ def read_run(run_dir):
             )
         ]  # fmt: skip
     except (RunError, OSError, ValueError, KeyError, TypeError) as error:
-        bad_input(f"{run_dir}: cannot read config.json and eval.csv ({error})")
+        cli.fail(f"{run_dir}: cannot read config.json and eval.csv ({error})")
     if not evaluations or config["eval_episodes"] < 1:
-        bad_input(f"{run_dir}: eval.csv holds no evaluation")
+        cli.fail(f"{run_dir}: eval.csv holds no evaluation")
     return config, evaluations
 
 
 def corner_action(env, signs):
-    """The action of the scripts' actor saturated at `signs` (+1 or -1 per component)."""
-    space = env.action_space
-    actor = Actor(env.observation_space.shape[0], space.low, space.high, hidden=(1, 1))
-    with torch.no_grad():
-        actor.fc_mu.weight.zero_()
-        actor.fc_mu.bias.copy_(SATURATED * torch.tensor(signs, dtype=torch.float32))
-        return actor(torch.zeros(env.observation_space.shape[0])).numpy()
+    """The action of the scripts' actor saturated at `signs` (+1 or -1 per component): tanh of
+    the output layer's bias, scaled and shifted onto the box as the Actor does, in float32."""
+    low = torch.as_tensor(env.action_space.low, dtype=torch.float32)
+    high = torch.as_tensor(env.action_space.high, dtype=torch.float32)
+    saturated = torch.tanh(SATURATED * torch.tensor(signs, dtype=torch.float32))
+    return (saturated * ((high - low) / 2) + (high + low) / 2).numpy()
 
 
 class Replay:
@@ -86,7 +81,7 @@ class Replay:
     with a constant action or skipped."""
 
     def __init__(self, env_id, seed):
-        self.env = make_env(env_id, seed + 1)  # as the run's evaluation environment was made
+        self.env = envs.make(env_id, seed + 1)  # as the run's evaluation environment was made
         self.generator = self.env.unwrapped.np_random.bit_generator
 
     def skip(self):
@@ -94,13 +89,9 @@ class Replay:
 
     def play(self, action):
         """The next episode's return with the constant action."""
-        self.env.reset()
+        obs, _ = self.env.reset()
         at_start = self.generator.state
-        episode_return, done = 0.0, False
-        while not done:
-            _, reward, terminated, truncated, _ = self.env.step(action)
-            episode_return += float(reward)  # summed as the scripts' evaluate() sums it
-            done = terminated or truncated
+        episode_return, _, _ = envs.play(self.env, lambda _: action, obs)
         if self.generator.state != at_start:
             raise StepsDrawRandomNumbers(
                 f"the steps of {self.env.spec.id} draw random numbers, so its episodes cannot be "
@@ -128,7 +119,7 @@ def plays_evaluation(replay, action, evaluation, episodes):
 def corners_of(config, evaluations):
     """{corner signs: the steps of the evaluations it reproduces}, for the corners that reproduce
     at least one."""
-    env = make_env(config["env_id"], 0)
+    env = envs.make(config["env_id"], 0)
     action_dim = env.action_space.shape[0]
     env.close()
     found, episodes = {}, config["eval_episodes"]
@@ -175,23 +166,25 @@ def describe(signs, steps, all_steps):
     return corner, f"{len(steps)} of {len(all_steps)}", f"{steps[0]:,}", to_the_end
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv):
+    parser = cli.Parser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dirs", nargs="+", help="run folders holding config.json and eval.csv")
     parser.add_argument("--out", help="also write the table to this Markdown file")
-    parser.add_argument("--workers", type=int, default=1, metavar="N",
-                        help="check N runs at a time (default 1)")  # fmt: skip
-    args = parser.parse_args()
+    parser.add_argument(
+        "--workers", type=int, default=1, metavar="N", help="check N runs at a time (default 1)"
+    )
+    args = parser.parse_args(argv)
     if args.workers < 1:
-        bad_input("--workers must be >= 1")
+        cli.fail("--workers must be >= 1")
     runs = {}  # everything is read and checked before the first corner is played
     for run_dir in args.run_dirs:
         if not os.path.isdir(run_dir):
-            bad_input(f"{run_dir}: no such folder")
+            cli.fail(f"{run_dir}: no such folder")
         runs[os.path.basename(os.path.normpath(run_dir))] = read_run(run_dir)
     for env_id in {config["env_id"] for config, _ in runs.values()}:
-        check_env(env_id)
-    header = ["run", "corner", "evaluations it plays", "first", "every one from"]
+        envs.check_box(env_id)
+    if args.out:
+        cli.make_out(os.path.dirname(args.out) or ".")
     rows = []
     try:
         for these in rows_in_order(runs, args.workers):
@@ -199,14 +192,9 @@ def main():
                 print(" | ".join(row), flush=True)
                 rows.append(row)
     except StepsDrawRandomNumbers as error:
-        print(f"corner_policy.py: {error}", file=sys.stderr)
-        sys.exit(1)
+        cli.fail(str(error), code=1)
     if args.out:
+        header = ["run", "corner", "evaluations it plays", "first", "every one from"]
         lines = ["| " + " | ".join(header) + " |", "|---|---|---:|---:|---:|"]
         lines += ["| " + " | ".join(row) + " |" for row in rows]
-        with open(args.out, "w") as f:
-            f.write("\n".join(lines) + "\n")
-
-
-if __name__ == "__main__":
-    main()
+        cli.write_text(args.out, "\n".join(lines) + "\n")

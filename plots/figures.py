@@ -1,17 +1,18 @@
-"""The figures of analyze.py: the learning curves of every task, the fraction of runs that had
+"""The figures of the reports: the learning curves of every task, the fraction of runs that had
 reached each task's threshold, and what each variant replayed on one task. Every line is the
 interquartile mean (IQM) across seeds (for the fraction reached: the mean of 0 and 1); the
 shading is its pointwise 95% percentile bootstrap confidence interval (nominal), the seeds
 resampled with replacement."""
 
 import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+
+from plots import cli
+from plots.estimators import pooled_iqm, pooled_mean, stratified_bootstrap_ci
+from plots.run_folders import episodes_finished
 
 matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from estimators import pooled_iqm, pooled_mean, stratified_bootstrap_ci  # noqa: E402
-from run_folders import episodes_finished  # noqa: E402
 
 # progress.csv columns drawn over training in replay_diagnostics.png: (column, axis label, scale).
 DIAGNOSTIC_PANELS = [
@@ -22,6 +23,12 @@ DIAGNOSTIC_PANELS = [
 ]
 BINS = 30  # replay diagnostics: per run, the mean of the episodes ending in each of 30 bins
 EPISODE_POINTS = 50  # learning curves over episodes: the grid they are interpolated onto
+
+
+def save(fig, path, dpi=110):
+    """The figure as a PNG, written whole or not at all (cli.written), then closed."""
+    cli.written(path, lambda part: fig.savefig(part, dpi=dpi, format="png"))
+    plt.close(fig)
 
 
 def color(script, labels):
@@ -82,8 +89,7 @@ def learning_curves(pools, thresholds, labels, path, reps, seed):
             ax.legend(fontsize=8)
     fig.suptitle("Evaluation return: IQM across seeds, shaded: 95% bootstrap CI")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def threshold_reached(curves, labels, path, reps, seed):
@@ -107,8 +113,7 @@ def threshold_reached(curves, labels, path, reps, seed):
         "at the budget); shaded: 95% percentile bootstrap CI (nominal)"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def binned(run, column, edges):
@@ -187,8 +192,7 @@ def replay_diagnostics(runs_by_script, env_id, labels, path, reps, seed):
         "IQM across seeds, shaded: 95% bootstrap CI)"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)
 
 
 def first_with_diagnostics(pools):

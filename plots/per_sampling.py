@@ -1,6 +1,6 @@
 """Teaching figure: what rank-based prioritized replay samples, and how it reweights.
 
-    python plots/per_sampling.py --out results/per_sampling/per_sampling.png
+    python -m plots per-sampling --out results/per_sampling
 
 Left: the probability of sampling the transition of rank k (rank 1 has the largest |TD error|),
 P(k) = k^-α / Σ_j j^-α over a buffer of N transitions (Schaul et al. 2016, Sec. 3.3), for a few
@@ -14,13 +14,12 @@ largest weight in each minibatch instead, Algorithm 1 line 14, which scales ever
 batch by the same factor.)
 """
 
-import argparse
+import os
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from plots import cli, figures
 
 ALPHAS = [0.0, 0.5, 0.7, 1.0]
 BETAS = [0.0, 0.4, 0.5, 0.7, 1.0]
@@ -39,11 +38,14 @@ def importance_weights(probabilities, beta):
     return weights / weights.max()
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv):
+    parser = cli.Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=10_000, help="transitions in the buffer (N)")
-    parser.add_argument("--out", default="results/per_sampling/per_sampling.png", help="the PNG to write")
-    args = parser.parse_args()
+    parser.add_argument("--out", default="results/per_sampling", help="folder for per_sampling.png")
+    args = parser.parse_args(argv)
+    if args.n < 100:
+        cli.fail(f"--n must be at least 100 (the top 1% of ranks), got {args.n}")
+    cli.make_out(args.out)
     ranks = np.arange(1, args.n + 1)
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     for alpha in ALPHAS:
@@ -66,9 +68,4 @@ def main():
     )
     right.legend(fontsize=8, title="β anneals from β0 to 1")
     fig.tight_layout()
-    fig.savefig(args.out, dpi=120)
-    print(f"wrote {args.out}")
-
-
-if __name__ == "__main__":
-    main()
+    figures.save(fig, os.path.join(args.out, "per_sampling.png"), dpi=120)

@@ -2,7 +2,7 @@
 
     python ddpg_uniform.py --env-id HalfCheetah-v5 --seed 2 --total-timesteps 60000 \\
         --eval-every 5000 --save-model --runs-dir /tmp/probe
-    python plots/policy_probe.py /tmp/probe/HalfCheetah-v5__ddpg_uniform__2__*/
+    python -m plots policy-probe /tmp/probe/HalfCheetah-v5__ddpg_uniform__2__*/
 
 It loads the run folder's model.pt (written by `--save-model`) and config.json, plays
 `--episodes` noise-free episodes with the actor on a fresh environment seeded `seed + 1` (as the
@@ -21,18 +21,15 @@ Bad input (no such folder, no readable config.json or model.pt, a model of anoth
 `--episodes` below 1, `--tol` outside [0, 1)) prints one line on stderr and exits with code 2.
 """
 
-import argparse
 import json
 import os
 import pickle
-import sys
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-# These are the same text in all three scripts (tests/test_diff.py holds them to it).
-from ddpg_uniform import Actor, Args, bad_input, make_env  # noqa: E402
+from plots import cli, envs
 
 
 def load_actor_state(run_dir):
@@ -41,24 +38,26 @@ def load_actor_state(run_dir):
         state = torch.load(os.path.join(run_dir, "model.pt"), map_location="cpu", weights_only=True)
         return state["actor"]
     except (OSError, KeyError, TypeError, RuntimeError, EOFError, pickle.UnpicklingError) as error:
-        bad_input(f"{run_dir}: cannot load the actor from model.pt ({type(error).__name__})")
+        cli.fail(f"{run_dir}: cannot load the actor from model.pt ({type(error).__name__})")
 
 
-def play(actor, env):
-    """One noise-free episode: its return, the sum of each reward_* part, and its actions."""
-    obs, _ = env.reset()
-    episode_return, parts, actions, done = 0.0, {}, [], False
-    while not done:
+def actor_from(state, obs_dim, action_dim):
+    """The policy of the scripts' Actor from its state_dict, as a function of one observation:
+    relu, relu, tanh, scaled and shifted onto the action box (its buffers action_scale and
+    action_bias). None where the state does not fit the spaces."""
+    layers = [(state[f"{name}.weight"], state[f"{name}.bias"]) for name in ("fc1", "fc2", "fc_mu")]
+    if layers[0][0].shape[1] != obs_dim or layers[2][0].shape[0] != action_dim:
+        return None
+
+    def act(obs):
+        x = torch.as_tensor(obs, dtype=torch.float32)
         with torch.no_grad():
-            action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-        obs, reward, terminated, truncated, info = env.step(action)
-        episode_return += float(reward)
-        for key, value in info.items():
-            if key.startswith("reward_"):
-                parts[key] = parts.get(key, 0.0) + float(value)
-        actions.append(action)
-        done = terminated or truncated
-    return episode_return, parts, np.array(actions)
+            x = F.relu(F.linear(x, *layers[0]))
+            x = F.relu(F.linear(x, *layers[1]))
+            x = torch.tanh(F.linear(x, *layers[2]))
+            return (x * state["action_scale"] + state["action_bias"]).numpy()
+
+    return act
 
 
 def on_tanh_scale(actions, low, high):
@@ -72,24 +71,19 @@ def probe(run_dir, episodes, tol):
         with open(os.path.join(run_dir, "config.json")) as f:
             config = json.load(f)
         env_id, seed = config["env_id"], int(config["seed"])
-        # runs from before the network flags existed have the defaults' networks
-        hidden = tuple(int(config.get(key, getattr(Args, key))) for key in ("hidden_1", "hidden_2"))
     except (OSError, ValueError, KeyError, TypeError) as error:
-        bad_input(
-            f"{run_dir}: cannot read env_id, seed and the layer sizes from config.json ({error})"
-        )
+        cli.fail(f"{run_dir}: cannot read env_id and seed from config.json ({error})")
     state = load_actor_state(run_dir)  # before the environment: MuJoCo may print warnings
-    env = make_env(env_id, seed + 1)
-    actor = Actor(
-        env.observation_space.shape[0], env.action_space.low, env.action_space.high, hidden
-    )
+    env = envs.make(env_id, seed + 1)
     try:
-        actor.load_state_dict(state)
-    except RuntimeError:
-        bad_input(f"{run_dir}: model.pt's actor does not fit {env_id}'s spaces")
+        actor = actor_from(state, env.observation_space.shape[0], env.action_space.shape[0])
+    except (KeyError, IndexError, TypeError, AttributeError):
+        actor = None
+    if actor is None:
+        cli.fail(f"{run_dir}: model.pt's actor does not fit {env_id}'s spaces")
     returns, parts, scaled = [], [], []
     for _ in range(episodes):
-        episode_return, episode_parts, actions = play(actor, env)
+        episode_return, episode_parts, actions = envs.play(env, actor)
         returns.append(episode_return)
         parts.append(episode_parts)
         scaled.append(on_tanh_scale(actions, env.action_space.low, env.action_space.high))
@@ -105,24 +99,20 @@ def probe(run_dir, episodes, tol):
     return result
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv):
+    parser = cli.Parser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", help="a run folder holding config.json and model.pt")
     parser.add_argument("--episodes", type=int, default=5, help="noise-free episodes to play")
     parser.add_argument("--tol", type=float, default=0.01, help="how near a bound counts as at it")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if not os.path.isdir(args.run_dir):
-        bad_input(f"{args.run_dir}: no such folder")
+        cli.fail(f"{args.run_dir}: no such folder")
     if args.episodes < 1:
-        bad_input(f"--episodes {args.episodes}: give at least 1")
+        cli.fail(f"--episodes {args.episodes}: give at least 1")
     if not 0 <= args.tol < 1:
-        bad_input(f"--tol {args.tol}: give a value in [0, 1)")
+        cli.fail(f"--tol {args.tol}: give a value in [0, 1)")
     torch.set_num_threads(1)
     result = probe(args.run_dir, args.episodes, args.tol)
     print(f"{result.pop('env_id')}, {result.pop('episodes')} noise-free episodes, their mean:")
     for key, value in result.items():
         print(f"  {key}: {value:,.3f}")
-
-
-if __name__ == "__main__":
-    main()

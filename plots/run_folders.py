@@ -108,17 +108,33 @@ def flag_option(name, value):
     return f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}"
 
 
+RUN_FILES = {"config.json", "eval.csv", "progress.csv"}
+
+
+def is_run_name(name):
+    """Whether a folder is named as the scripts name a run folder: env__script__seed__time."""
+    parts = name.split("__")
+    return len(parts) == 4 and parts[2].isdigit() and parts[3].isdigit()
+
+
 def find_run_dirs(folders):
-    """Every folder below `folders` (or one of them) named like a run and holding config.json,
-    except below folders whose names start with "_": the sweep keeps the runs it has not
-    finished in `_running/`."""
-    found = []
+    """(run folders, skipped): every folder below `folders` (or one of them) named like a run
+    and holding config.json, and (path, why) for every other folder that looks like a run (its
+    name, or a file a run writes) but is not one. Folders whose names start with "_" are not
+    searched: the sweep keeps the runs it has not finished in `_running/`."""
+    found, skipped = [], []
     for folder in folders:
         for root, dirs, files in os.walk(folder):
-            dirs[:] = [name for name in dirs if not name.startswith("_")]
-            if "config.json" in files and len(os.path.basename(root).split("__")) == 4:
+            dirs[:] = sorted(name for name in dirs if not name.startswith("_"))
+            named, holds = is_run_name(os.path.basename(root)), RUN_FILES & set(files)
+            if named and "config.json" in files:
                 found.append(root)
-    return sorted(found)
+            elif named:
+                skipped.append((root, "a run folder without config.json"))
+            elif holds:
+                why = f"holds {', '.join(sorted(holds))} but is not named env__script__seed__time"
+                skipped.append((root, why))
+    return sorted(found), sorted(skipped)
 
 
 # ---------------------------------------------------------------- reading one run
@@ -179,14 +195,15 @@ def read_replay_counts(path):
 
 
 def load_run(path):
-    """Read one run folder; raise RunError if a file is missing or malformed."""
-    env_id, script, seed, unix_time = os.path.basename(path).split("__")
+    """Read one run folder; raise RunError if a file is missing or malformed. The task is
+    config.json's env_id (a namespaced id, ns/Name-v0, puts the folder one level down)."""
+    _, script, seed, unix_time = os.path.basename(path).split("__")
     try:
         config = read_config(path)
         evals = read_columns(os.path.join(path, "eval.csv"))
         progress = read_columns(os.path.join(path, "progress.csv"), filled=ALWAYS_LOGGED)
         replay_counts = read_replay_counts(path)
-        seed, unix_time = int(seed), int(unix_time)
+        seed, unix_time, env_id = int(seed), int(unix_time), str(config["env_id"])
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise RunError(f"unreadable ({type(error).__name__}: {error})") from None
     for name, columns in [("eval.csv", evals), ("progress.csv", progress)]:
@@ -194,6 +211,8 @@ def load_run(path):
             raise RunError(f"{name} lacks one of the columns {', '.join(NEEDED[name])}")
     if len(progress["global_step"]) == 0:
         raise RunError("progress.csv has no rows: the run ended before its first episode")
+    if "replay_age" in progress and replay_counts is None:  # both came with the diagnostics
+        raise RunError("replay_counts.csv is missing: the run did not write its last file")
     return Run(path, env_id, script, seed, unix_time, config, evals, progress, replay_counts)
 
 
@@ -212,20 +231,47 @@ def provenance_refusal(provenance):
     return None
 
 
-def refusal(run):
-    """Why `run` must not be used on its own merits, or None if it may."""
-    if run.provenance is not None and (reason := provenance_refusal(run.provenance)):
-        return reason
+def step_refusal(name, steps, total):
+    """Why a log's steps are not those of one run of `total` steps, or None."""
+    if len(steps) > 1 and not (np.diff(steps) > 0).all():
+        i = int(np.flatnonzero(np.diff(steps) <= 0)[0])
+        return (
+            f"{name}: steps not strictly increasing ({steps[i]:.0f} then {steps[i + 1]:.0f}, "
+            f"lines {i + 2} and {i + 3})"
+        )
+    if len(steps) and steps[-1] > total:
+        return f"{name}: step {steps[-1]:.0f} passes total_timesteps {total}"
+    return None
+
+
+def refusal(run, allow_dirty=False):
+    """Why `run` must not be used on its own merits, or None if it may. With allow_dirty, a
+    provenance that records uncommitted changes is no reason (the sweep's --allow-dirty)."""
+    if run.provenance is not None and not allow_dirty:
+        if reason := provenance_refusal(run.provenance):
+            return reason
     total = run.config.get("total_timesteps")
     if total is None:
         return "config.json has no total_timesteps"
     if not isinstance(total, int) or isinstance(total, bool):
         return f"config.json total_timesteps is {total!r}, not a whole number"
+    for name, log in [("eval.csv", run.evals), ("progress.csv", run.progress)]:
+        if reason := step_refusal(name, log["global_step"], total):
+            return reason
     steps = run.evals["global_step"]
     if len(steps) == 0 or steps[-1] < total:
         reached = int(steps[-1]) if len(steps) else 0
         return f"incomplete: eval.csv reaches step {reached} of total_timesteps {total}"
     return None
+
+
+def unusable(path, allow_dirty=False):
+    """Why the run folder at `path` cannot be used, or None: the analysis's test of a run, and
+    the sweep's test of a run being done."""
+    try:
+        return refusal(load_run(path), allow_dirty)
+    except RunError as error:
+        return str(error)
 
 
 # ---------------------------------------------------------------- equivalent versions
@@ -391,8 +437,9 @@ def usable_runs(folders, equivalences=None, judge=refusal):
     read_equivalences; None: no versions are equivalent) each that `judge(run)` accepts (it says
     why a run may not be used, or None). Returns ([runs], [(path, reason) for each refused run])."""
     equivalences = equivalences or Equivalences()
-    usable, refused = [], []
-    for path in find_run_dirs(folders):
+    paths, refused = find_run_dirs(folders)
+    usable = []
+    for path in paths:
         try:
             run = load_run(path)
         except RunError as error:

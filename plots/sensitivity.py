@@ -1,6 +1,6 @@
 """How much each variant's returns move when one hyperparameter moves from the scripts' defaults.
 
-    python plots/sensitivity.py sweep/paper sweep/sensitivity --out results/sensitivity --seeds 1-5
+    python -m plots sensitivity sweep/paper sweep/sensitivity --out results/sensitivity --seeds 1-5
 
 The paper claims that PER makes DDPG less sensitive to its hyperparameters. This tool reads run
 folders made at the scripts' defaults and at settings that change one flag from them, and writes
@@ -19,7 +19,7 @@ Configurations. Runs are grouped by (env_id, script, total_timesteps, flags): th
 run_folders' (Run.flags after identify, so equivalent versions count as one) less eval_every and
 eval_episodes, which change only the measurement. Inside a configuration runs pool by
 run_folders.choose_group: the same canonical files and the same flags, one run per seed. The
-defaults are those of each script's Args dataclass, imported from the script. A configuration
+defaults are those of each script's Args dataclass, read from its source. A configuration
 whose flags equal them is the default point of its task; one that differs in exactly one flag is
 that flag's setting, labelled like `--critic-l2 0`; one that differs in more is left out. A flag
 that a run's version of the script did not have (not in its config.json, nor filled in by the
@@ -49,49 +49,32 @@ Runs are read by run_folders (its refusals are named on stderr); --seeds and --e
 only some. Bad input prints one line on stderr, exits with code 2 and writes nothing.
 """
 
-import argparse
 import dataclasses
-import importlib
 import json
 import os
-import re
-import shlex
 import sys
 from collections import defaultdict
 from functools import cache
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import figures  # noqa: E402
-from analyze import (  # noqa: E402
+from plots import cli, figures
+from plots.estimators import bootstrap_replicates, iqm, pooled_iqm
+from plots.measures import (
     BASELINE,
     THRESHOLDS,
     VARIANTS,
     area_under_curve,
     cell,
     estimate,
-    fail,
     final_return,
     first_reach,
     improvement_cell,
 )
-from estimators import bootstrap_replicates, iqm, pooled_iqm  # noqa: E402
-from run_folders import (  # noqa: E402
-    EQUIVALENCES,
-    POOL_IGNORES,
-    EquivalenceError,
-    find_run_dirs,
-    flag_option,
-    pool_by,
-    read_equivalences,
-    usable_runs,
-)
+from plots.provenance import ROOT, script_args
+from plots.run_folders import POOL_IGNORES, flag_option, pool_by
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # where the scripts are
 MEASUREMENT = {"eval_every", "eval_episodes"}  # flags that change what is measured, not learned
 TASK = {"env_id", "total_timesteps"}  # flags that name the task, not a setting
 DEFAULT = "default"  # the setting label of a default point
@@ -105,15 +88,12 @@ PER_VARIANTS = [script for script in VARIANTS if script != BASELINE]
 
 @cache
 def script_defaults(script):
-    """{flag: default} of a script's Args, the flags of POOL_IGNORES, TASK and MEASUREMENT left
-    out; None where the repository has no such script."""
-    if not os.path.exists(os.path.join(ROOT, f"{script}.py")):
+    """{flag: default} of a script's Args (provenance.script_args), the flags of POOL_IGNORES,
+    TASK and MEASUREMENT left out; None where the repository has no such script."""
+    if not (ROOT / f"{script}.py").exists():
         return None
-    if ROOT not in sys.path:
-        sys.path.insert(0, ROOT)  # the PER scripts import sumtree.py from beside them
-    fields = dataclasses.fields(importlib.import_module(script).Args)
     skip = POOL_IGNORES | TASK | MEASUREMENT
-    return {f.name: f.default for f in fields if f.name not in skip}
+    return {name: default for name, (_, default) in script_args(script).items() if name not in skip}
 
 
 def setting_flags(run):
@@ -675,80 +655,40 @@ def figure(study, path, reps, seed):
         "Final return at the defaults and with one setting changed\n"
         "IQM across seeds, bars: 95% bootstrap CI; dotted: each variant's default"
     )
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path)
 
 
 # ---------------------------------------------------------------- the command
 
 
-def parse_seeds(tokens):
-    """The seeds of --seeds (as the sweep takes them: "1-5", "1 3 5", "1-3 7") as a set;
-    ValueError naming the first token that is neither a seed nor a range."""
-    seeds = set()
-    for token in tokens:
-        match = re.fullmatch(r"(\d+)(?:-(\d+))?", token)
-        if not match or int(match[2] or match[1]) < int(match[1]):
-            raise ValueError(token)
-        seeds.update(range(int(match[1]), int(match[2] or match[1]) + 1))
-    return seeds
-
-
 def parse_args(argv):
-    """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument("--out", default="results/sensitivity", help="folder for the outputs")
+    """The command line; bad input fails with one line. args.seeds: a set, or None for all."""
+    parser = cli.report_parser(__doc__.splitlines()[0], "sensitivity.md and sensitivity.png")
     parser.add_argument(
         "--seeds", nargs="+", help="the seeds to use: 1-5, or 1 3 5, or 1-3 7 (default: all)"
     )
     parser.add_argument("--env-ids", nargs="+", help="the tasks to use (default: all)")
-    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
-    return parser.parse_args(argv)
-
-
-def check_args(args):
-    """Bad input on the command line: fail with one line. Returns the seeds (None: all)."""
-    missing = [folder for folder in args.folders if not os.path.isdir(folder)]
-    if missing:
-        fail(f"no such folder: {missing[0]}")
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        fail(f"--out {args.out} is a file, not a folder")
-    if args.reps < 1:
-        fail(f"--reps must be at least 1, got {args.reps}")
-    try:
-        seeds = parse_seeds(args.seeds) if args.seeds is not None else None
-    except ValueError as error:
-        fail(f"--seeds: {error.args[0]!r} is neither a seed nor a range like 1-5")
-    if not find_run_dirs(args.folders):
-        fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
-    return seeds
+    args = parser.parse_args(argv)
+    cli.check_report(args)
+    args.seeds = set(cli.parse_seeds(args.seeds)) if args.seeds is not None else None
+    return args
 
 
 def read_runs(folders, seeds, env_ids):
     """The usable runs of the chosen seeds and tasks, the refused runs, and a line on the runs
     not chosen ("" if none)."""
-    try:
-        equivalences = read_equivalences(EQUIVALENCES)
-    except EquivalenceError as error:
-        fail(f"{os.path.relpath(EQUIVALENCES)}: {error}")
-    runs, refused = usable_runs(folders, equivalences)
-    for path, reason in refused:
-        print(f"skip {path}: {reason}", file=sys.stderr)
-    if not runs:
-        fail(f"all {len(refused)} run folders were refused (reasons above)")
+    runs, refused = cli.usable(folders)
     absent = [env_id for env_id in env_ids or [] if env_id not in {run.env_id for run in runs}]
     if absent:
         tasks = ", ".join(sorted({run.env_id for run in runs}))
-        fail(f"--env-ids {absent[0]}: no usable runs (tasks: {tasks})")
+        cli.fail(f"--env-ids {absent[0]}: no usable runs (tasks: {tasks})")
     chosen = [
         run
         for run in runs
         if (seeds is None or run.seed in seeds) and (env_ids is None or run.env_id in env_ids)
     ]
     if not chosen:
-        fail("no usable run of the chosen --seeds and --env-ids")
+        cli.fail("no usable run of the chosen --seeds and --env-ids")
     left = len(runs) - len(chosen)
     not_used = (
         f"{left} usable runs of other seeds or tasks (--seeds, --env-ids) not used." if left else ""
@@ -756,34 +696,23 @@ def read_runs(folders, seeds, env_ids):
     return chosen, refused, not_used
 
 
-def main(argv=None):
+def main(argv):
     """Read, pool and classify the runs; write sensitivity.md and sensitivity.png."""
-    argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
-    seeds = check_args(args)
-    runs, refused, not_used = read_runs(args.folders, seeds, args.env_ids)
+    runs, refused, not_used = read_runs(args.folders, args.seeds, args.env_ids)
     study = build_study(runs)
     study.refused = refused + study.refused
     for task, script, setting, _, why in study.left_out:
         where = f"{task_name(task)}, {label(script)}" + (f", {setting}" if setting else "")
         print(f"leave out {where}: {why}", file=sys.stderr)
     if not study.tasks and study.default_only:
-        fail("no setting changed from a default point: every run is at the scripts' defaults")
+        cli.fail("no setting changed from a default point: every run is at the scripts' defaults")
     if not study.tasks:
-        fail("no configuration is the default point of its task (reasons above)")
+        cli.fail("no configuration is the default point of its task (reasons above)")
     for line in code_warnings(study.tasks):
         print(f"warning: other code than the default point: {line}", file=sys.stderr)
-    os.makedirs(args.out, exist_ok=True)
-    command = shlex.join(["python", "plots/sensitivity.py", *argv])
-    table = os.path.join(args.out, "sensitivity.md")
-    with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(markdown(study, command, args.reps, args.seed, not_used) + "\n")
-    os.replace(table + ".part", table)
-    print(f"wrote {table}")
-    path = os.path.join(args.out, "sensitivity.png")
-    figure(study, path, args.reps, args.seed)
-    print(f"wrote {path}")
-
-
-if __name__ == "__main__":
-    main()
+    cli.make_out(args.out)
+    command = cli.command_line("sensitivity", argv)
+    text = markdown(study, command, args.reps, args.seed, not_used)
+    cli.write_text(os.path.join(args.out, "sensitivity.md"), text + "\n")
+    figure(study, os.path.join(args.out, "sensitivity.png"), args.reps, args.seed)

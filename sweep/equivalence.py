@@ -1,7 +1,7 @@
 """Show that a changed script still makes the same runs as before, and record it for the analysis.
 
-    python sweep/equivalence.py OLD_COMMIT              # the scripts as they are now against OLD
-    python sweep/equivalence.py OLD_COMMIT --new NEW    # two commits
+    python -m sweep.equivalence OLD_COMMIT              # the scripts as they are now against OLD
+    python -m sweep.equivalence OLD_COMMIT --new NEW    # two commits
 
 A run reproduces on one machine with the same package versions only (another CPU rounds
 differently), so equivalence is shown by running both texts of each script side by side, here,
@@ -16,7 +16,6 @@ with those of the old one, and no other versions. A difference is printed, nothi
 and the exit code is 1; bad input exits with 2.
 """
 
-import argparse
 import csv
 import json
 import os
@@ -25,10 +24,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from plots import cli
+from plots.provenance import ROOT, SCRIPTS, GitMissing, blob_of, git, git_output, machine
+
 RECORD = ROOT / "sweep" / "equivalent_versions.json"
 EVIDENCE = ROOT / "sweep" / "equivalence"
-SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
 SHARED = ["sumtree.py"]  # imported by the scripts; each text runs beside its own commit's
 # Short runs that pass through every part of the loop: episodes that end both ways, updates
 # from step 640 on, priorities, evaluations.
@@ -36,29 +36,14 @@ CHECKS = [("InvertedPendulum-v5", 5000), ("Hopper-v5", 5000)]
 ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 
 
-def bad_input(message):
-    print(f"equivalence.py: error: {message}", file=sys.stderr)
-    sys.exit(2)
-
-
-def git(*args):
-    proc = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
-    return proc.stdout.strip() if proc.returncode == 0 else None
-
-
 def text_of(rev, name):
     """A file's text at a commit, or in the working tree (rev None)."""
     if rev is None:
         return (ROOT / name).read_text()
-    proc = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{name}"], capture_output=True, text=True)  # fmt: skip
+    proc = git(ROOT, "show", f"{rev}:{name}")
     if proc.returncode:
-        bad_input(f"{rev} has no {name}")
+        cli.fail(f"{rev} has no {name}")
     return proc.stdout
-
-
-def blob(text):
-    proc = subprocess.run(["git", "hash-object", "--stdin"], input=text, capture_output=True, text=True)  # fmt: skip
-    return proc.stdout.strip()
 
 
 def place(folder, rev, script):
@@ -77,7 +62,8 @@ def launch(folder, script, env_id, steps):
 
 
 def logs(folder):
-    """{file: rows as lists of text cells} of the run in folder/runs, sps dropped."""
+    """{file: rows as lists of text cells} of the run in folder/runs, sps dropped (the one place
+    outside run_folders that reads a run's files: it compares their text, cell by cell)."""
     (run,) = (folder / "runs").iterdir()
     tables = {}
     for name in ["progress.csv", "eval.csv", "replay_counts.csv"]:
@@ -108,9 +94,7 @@ def compare(script, old_rev, new_rev, scratch):
         procs = [launch(folder, script, env_id, steps) for folder in folders]  # side by side
         for (proc, command), folder in zip(procs, folders):
             if proc.wait():
-                print(f"equivalence.py: {' '.join(command)} failed in {folder}; see log.txt",
-                      file=sys.stderr)  # fmt: skip
-                sys.exit(1)
+                cli.fail(f"{' '.join(command)} failed in {folder}; see log.txt", code=1)
         (old, old_config), (new, new_config) = (logs(folder) for folder in folders)
         if difference := first_difference(old, new):
             print(f"{script} on {env_id}: the logs differ at {difference}")
@@ -126,14 +110,13 @@ def compare(script, old_rev, new_rev, scratch):
 def record(script, old_rev, new_rev, checks, added):
     """Write the evidence file and the entry of sweep/equivalent_versions.json."""
     name = f"{script}.py"
-    old_blob, new_blob = blob(text_of(old_rev, name)), blob(text_of(new_rev, name))
-    sys.path.insert(0, str(ROOT / "sweep"))
-    from sweep import machine  # the same record of the machine as the runs carry
+    old_blob, new_blob = blob_of(text_of(old_rev, name)), blob_of(text_of(new_rev, name))
 
     evidence = {
         "file": name, "blob": new_blob, "same_as": old_blob,
-        "old": git("rev-parse", old_rev), "new": git("rev-parse", new_rev) if new_rev else "working tree",
-        "shared_files": {f: [blob(text_of(old_rev, f)), blob(text_of(new_rev, f))] for f in SHARED},
+        "old": git_output("rev-parse", old_rev),
+        "new": git_output("rev-parse", new_rev) if new_rev else "working tree",
+        "shared_files": {f: [blob_of(text_of(old_rev, f)), blob_of(text_of(new_rev, f))] for f in SHARED},
         "compared": "every cell of progress.csv but sps, of eval.csv and of replay_counts.csv",
         "checks": checks, "added_flags": added,
     } | machine()  # fmt: skip
@@ -154,22 +137,28 @@ def record(script, old_rev, new_rev, checks, added):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    cli.PROG = "sweep.equivalence"
+    parser = cli.Parser(description=__doc__.split("\n\n")[0])
     parser.add_argument("old", help="the commit whose scripts made the runs")
     parser.add_argument("--new", help="a commit (default: the scripts as they are now)")
     parser.add_argument("--scripts", nargs="+", choices=SCRIPTS, default=SCRIPTS)
     args = parser.parse_args()
-    for rev in [args.old, args.new]:
-        if rev is not None and git("rev-parse", "--verify", f"{rev}^{{commit}}") is None:
-            bad_input(f"{rev} is not a commit")
-    with tempfile.TemporaryDirectory() as scratch:
-        for script in args.scripts:
-            name = f"{script}.py"
-            if blob(text_of(args.old, name)) == blob(text_of(args.new, name)):
-                print(f"{name}: the same text in both: nothing to show")
-                continue
-            checks, added = compare(script, args.old, args.new, Path(scratch))
-            record(script, args.old, args.new, checks, added)
+    try:
+        for rev in [args.old, args.new]:
+            if rev is not None and git_output("rev-parse", "--verify", f"{rev}^{{commit}}") is None:
+                cli.fail(f"{rev} is not a commit")
+        with tempfile.TemporaryDirectory() as scratch:
+            for script in args.scripts:
+                name = f"{script}.py"
+                if blob_of(text_of(args.old, name)) == blob_of(text_of(args.new, name)):
+                    print(f"{name}: the same text in both: nothing to show")
+                    continue
+                checks, added = compare(script, args.old, args.new, Path(scratch))
+                record(script, args.old, args.new, checks, added)
+    except GitMissing as error:
+        cli.fail(str(error))
+    except OSError as error:
+        cli.fail(f"cannot write: {error.strerror or error}", code=1)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,13 @@
 """Sweep runner: the training scripts over a grid of scripts x env ids x seeds, resumable.
 
-    python sweep/sweep.py --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
+    python -m sweep --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
         -- --eval-every 5000                    # the flags after -- go to every script as they are
-    python sweep/sweep.py --preset quick                         # 20 runs, about 20 min, analysed
-    python sweep/sweep.py --preset paper --workers 2 --commit    # the paper's grid: 105 runs
-    python sweep/sweep.py --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
-    python sweep/sweep.py --preset paper --submitit --partition cpu          # Slurm via submitit
+    python -m sweep --preset quick                         # 20 runs, about 20 min, analysed
+    python -m sweep --preset paper --workers 2 --commit    # the paper's grid: 105 runs
+    python -m sweep --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
+    python -m sweep --preset paper --submitit --partition cpu          # Slurm via submitit
+
+Run it from the repository's root: it reads run folders with the analysis's own code (plots/).
 
 `--help` lists the options and the presets; sweep/README.md explains them with examples.
 
@@ -32,15 +34,10 @@ With --hours H, a run starts only if the speed of the finished runs in DIR says 
 H hours: a run cut short starts again from scratch, so its time would be lost.
 """
 
-import argparse
-import ast
-import csv
 import dataclasses
 import hashlib
-import importlib.metadata
 import json
 import os
-import platform
 import re
 import shlex
 import shutil
@@ -57,14 +54,15 @@ import gymnasium as gym
 import submitit
 from tqdm import tqdm
 
-ROOT = Path(__file__).resolve().parent.parent  # the repository: the scripts live here
-SWEEP = Path(__file__).resolve()
-SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
+from plots import cli
+from plots.provenance import ROOT, SCRIPTS, GitMissing, cpu_model, git, script_args, script_version
+from plots.run_folders import find_run_dirs, load_run, read_config, refusal, RunError, unusable
+
 RESERVED = ["env_id", "seed", "total_timesteps", "threads", "runs_dir"]  # flags the sweep sets
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 RUNNING = "_running"  # DIR/_running/<run>/: a run in progress, its log beside its run folder
 LOG = "sweep.log"  # the script's stdout and stderr
-PACKAGES = ["torch", "numpy", "numba", "gymnasium", "mujoco"]  # their versions go in provenance
+ASIDE = "_unreadable"  # DIR/_unreadable/: folders of a run's name whose config.json is unreadable
 PENDULUMS = ["InvertedPendulum-v5", "InvertedDoublePendulum-v5"]
 LOCOMOTION = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 # Tianshou's DDPG benchmark settings (examples/mujoco/mujoco_ddpg.py): 1e-3 for both networks,
@@ -130,7 +128,7 @@ class Preset:
     help: str
     out: str  # the default --out, relative to the repository
     groups: list  # (scripts, env ids, seeds, total steps, pass-through flags), run in this order
-    analyze: bool = False  # analyse the runs when all are done (plots/analyze.py)
+    analyze: bool = False  # analyse the runs when all are done (python -m plots analyze)
 
 
 PRESETS = {
@@ -189,7 +187,9 @@ class Run:
 
     @property
     def name(self):
-        """The start of the script's run folder name: {env_id}__{script}__{seed}."""
+        """The start of the script's run folder name: {env_id}__{script}__{seed}. The scripts
+        join it to --runs-dir as a path, so a namespaced id (ns/Name-v0) puts the run folder
+        one level down, in ns/."""
         return f"{self.env_id}__{self.script}__{self.seed}"
 
     @property
@@ -202,7 +202,8 @@ class Run:
     @property
     def key(self):
         """The name of the run's folder under DIR/_running/: its name and a hash of its flags."""
-        return f"{self.name}__{hashlib.sha1(json.dumps(self.args).encode()).hexdigest()[:10]}"
+        digest = hashlib.sha1(json.dumps(self.args).encode()).hexdigest()[:10]
+        return f"{self.name.replace('/', '-')}__{digest}"
 
 
 @dataclass
@@ -233,17 +234,6 @@ def preset_runs(name, scripts=None):
     """A preset's runs, group by group; with scripts, only theirs."""
     runs = [run for group in PRESETS[name].groups for run in expand(*group)]
     return [run for run in runs if scripts is None or run.script in scripts]
-
-
-def parse_seeds(tokens):
-    """[1, 2, 3, 7] from ["1-3", "7"]."""
-    seeds = []
-    for token in tokens:
-        match = re.fullmatch(r"(\d+)(?:-(\d+))?", token)
-        if not match or (match[2] and int(match[2]) < int(match[1])):
-            bad_input(f"--seeds: {token!r} is neither a seed nor a range like 1-10")
-        seeds += range(int(match[1]), int(match[2] or match[1]) + 1)
-    return seeds
 
 
 def flag_tokens(args):
@@ -278,21 +268,17 @@ def flag_values(args):
 
 
 def bad_input(message):
-    """One line on stderr and exit code 2, like the scripts."""
-    print(f"sweep.py: error: {message}", file=sys.stderr)
-    sys.exit(2)
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    def error(self, message):  # argparse would print the whole usage first
-        bad_input(message)
+    """One line on stderr and exit code 2 (cli.fail, as the sweep)."""
+    cli.PROG = "sweep"
+    cli.fail(message)
 
 
 def parse_args(argv):
     """The options and the runs they ask for; exits with code 2 on bad input."""
     cut = argv.index("--") if "--" in argv else len(argv)
     own, extra = argv[:cut], argv[cut + 1 :]
-    parser = ArgumentParser(description=__doc__.split("\n\n")[0], epilog="See sweep/README.md.")
+    cli.PROG = "sweep"
+    parser = cli.Parser(description=__doc__.split("\n\n")[0], epilog="See sweep/README.md.")
     add = parser.add_argument
     # fmt: off
     add("--preset", choices=PRESETS, metavar="NAME",
@@ -354,7 +340,7 @@ def parse_args(argv):
         if name in given:
             bad_input(f"--{name.replace('_', '-')} is set by the sweep, not after --")
     scripts = args.scripts or SCRIPTS
-    runs = expand(scripts, args.env_ids, parse_seeds(args.seeds), args.total_timesteps, extra)
+    runs = expand(scripts, args.env_ids, cli.parse_seeds(args.seeds), args.total_timesteps, extra)
     if len(set(runs)) < len(runs):
         bad_input("the grid names a run twice (a script, env id or seed given twice)")
     return args, checked(runs)
@@ -370,16 +356,8 @@ def checked(runs):
 
 
 def script_fields(script):
-    """{flag name: type name} of the script's Args, read from its source (no import)."""
-    tree = ast.parse((ROOT / f"{script}.py").read_text())
-    args = next(
-        node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"
-    )
-    return {
-        node.target.id: ast.unparse(node.annotation)
-        for node in args.body
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-    }
+    """{flag name: type name} of the script's Args (provenance.script_args)."""
+    return {name: kind for name, (kind, _) in script_args(script).items()}
 
 
 def flag_error(tokens, fields):
@@ -404,25 +382,26 @@ def flag_error(tokens, fields):
 
 
 def one_run_command(run, args):
-    """The shell command that runs just this run through the sweep runner (resume and all)."""
-    command = [sys.executable, str(SWEEP), "--out", str(args.out), "--scripts", run.script]
+    """The shell command that runs just this run through the sweep runner (resume and all),
+    from the repository's root."""
+    command = [sys.executable, "-m", "sweep", "--out", str(args.out), "--scripts", run.script]
     command += ["--env-ids", run.env_id, "--seeds", str(run.seed)]
     command += ["--total-timesteps", str(run.total_timesteps)]
     command += ["--commit"] if args.commit else []
     command += ["--allow-dirty"] if args.allow_dirty else []
-    return shlex.join(command + (["--", *run.extra] if run.extra else []))
+    command += ["--", *run.extra] if run.extra else []
+    return f"cd {shlex.quote(str(ROOT))} && {shlex.join(command)}"
 
 
 # ------------------------------------------------------------------- the runs on disk
 
 
-def read_config(folder):
-    """The run's config.json as a dict, or None."""
+def config_of(folder):
+    """The run's config.json as a dict, or None where it is missing or broken."""
     try:
-        config = json.loads((folder / "config.json").read_text())
-    except (OSError, ValueError):
+        return read_config(str(folder))
+    except (OSError, ValueError, RunError):
         return None
-    return config if isinstance(config, dict) else None
 
 
 def same_run(config, run):
@@ -448,91 +427,51 @@ def same_value(value, text):
         return False
 
 
-def unfinished(folder):
-    """None if the run folder's eval.csv has reached the run's last step; else why not, starting
-    with "unfinished" for a run cut short and naming the fault of a corrupt one."""
-    config = read_config(folder)
-    if config is None:
-        return "corrupt: config.json is missing or not a JSON object"
-    total = config.get("total_timesteps")
-    if type(total) is not int:
-        return f"corrupt: config.json's total_timesteps is {total!r}, not a whole number"
-    try:
-        with open(folder / "eval.csv", newline="") as f:
-            reader = csv.DictReader(f)
-            rows = list(reader)
-    except (OSError, UnicodeDecodeError, csv.Error) as error:
-        return f"corrupt: eval.csv cannot be read ({error})"
-    if "global_step" not in (reader.fieldnames or []):
-        return "corrupt: eval.csv has no global_step column"
-    if not rows:
-        return "unfinished: eval.csv has no evaluation yet"
-    last = rows[-1]
-    if any(value in (None, "") for value in last.values()):
-        return f"corrupt: eval.csv's last row is incomplete ({','.join(v or '' for v in last.values())})"  # fmt: skip
-    if not re.fullmatch(r"\d+", last["global_step"]):
-        return f"corrupt: eval.csv's last global_step is {last['global_step']!r}, not a step"
-    if int(last["global_step"]) != total:
-        return f"unfinished: eval.csv reaches step {last['global_step']} of {total}"
-    return None
-
-
 def finished(folder):
-    """Whether the run folder's eval.csv has reached the run's last step."""
-    return unfinished(folder) is None
+    """Whether the run folder is a whole run (run_folders.unusable, provenance aside)."""
+    return unusable(str(folder), allow_dirty=True) is None
 
 
-def dirty(config):
-    """Whether a run ran a text with uncommitted changes (a run without that record: unknown)."""
-    provenance = config.get("provenance", {})
-    return provenance.get("script_dirty") is not False or bool(provenance.get("dirty"))
+def named_like(out, run):
+    """The folders in out named as the run's script names its run folders."""
+    where = (out / run.name).parent
+    prefix = Path(run.name).name + "__"
+    return sorted(f for f in where.iterdir() if f.name.startswith(prefix)) if where.is_dir() else []
 
 
 def attempts(out, run):
     """The run folders in out that belong to this run, finished or not."""
-    if not out.is_dir():
-        return []
-    folders = [
-        folder for folder in sorted(out.iterdir()) if folder.name.startswith(run.name + "__")
-    ]
-    return [folder for folder in folders if same_run(read_config(folder) or {}, run)]
+    return [folder for folder in named_like(out, run) if same_run(config_of(folder) or {}, run)]
 
 
-def counts_as_done(folder, allow_dirty):
-    """Whether a finished folder is done for a sweep: a dirty run only with --allow-dirty."""
-    return finished(folder) and (allow_dirty or not dirty(read_config(folder)))
+def unreadable(out, run):
+    """The folders named like the run whose config.json is missing or broken: whose run they
+    are cannot be told, so they are moved aside (ASIDE) when the run starts again."""
+    return [folder for folder in named_like(out, run) if config_of(folder) is None]
 
 
 def done_folder(out, run, allow_dirty=False):
-    """The finished run folder of this run in out, or None."""
-    return next((f for f in attempts(out, run) if counts_as_done(f, allow_dirty)), None)
-
-
-def last_sps(folder):
-    """A run's steps per second from its start to its last episode (the scripts log it in
-    progress.csv, evaluations included), or None."""
-    try:
-        with open(folder / "progress.csv") as f:
-            rows = list(csv.DictReader(f))
-        return float(rows[-1]["sps"])
-    except (OSError, IndexError, KeyError, TypeError, ValueError):
-        return None
+    """The done run folder of this run in out, or None: one the analysis would use
+    (run_folders.unusable; a run with uncommitted changes only with --allow-dirty)."""
+    return next((f for f in attempts(out, run) if unusable(str(f), allow_dirty) is None), None)
 
 
 def add_speed(speeds, folder):
-    """Add a finished run's steps per second to speeds ({(env id, CPU model): [sps, ...]})."""
-    config = read_config(folder)
-    if config and "provenance" in config and finished(folder) and (sps := last_sps(folder)):
-        provenance = config["provenance"]
-        cpu = provenance.get("cpu") if isinstance(provenance, dict) else None
-        speeds.setdefault((config.get("env_id"), cpu), []).append(sps)
+    """Add a finished run's steps per second to speeds ({(env id, CPU model): [sps, ...]}): the
+    last sps of its progress.csv, which counts from its start, evaluations included."""
+    try:
+        run = load_run(str(folder))
+    except RunError:
+        return
+    if isinstance(run.provenance, dict) and refusal(run, allow_dirty=True) is None:
+        speeds.setdefault((run.env_id, run.provenance.get("cpu")), []).append(run.progress["sps"][-1])
 
 
 def finished_speeds(out):
     """{(env id, CPU model): the steps per second of such finished runs in out}: read once per
     sweep."""
     speeds = {}
-    for folder in sorted(out.iterdir()) if out.is_dir() else []:
+    for folder in find_run_dirs([str(out)])[0] if out.is_dir() else []:
         add_speed(speeds, folder)
     return speeds
 
@@ -556,83 +495,6 @@ def expected_seconds(run, speeds):
 
 
 # ------------------------------------------------------------------------------ git
-
-
-def git(cwd, *args):
-    """git in cwd, retried while another process holds one of git's locks (the index, a ref,
-    HEAD: others commit here too, and a Slurm array commits from many nodes at once)."""
-    for attempt in range(10):
-        proc = subprocess.run(["git", "-C", str(cwd), *args], capture_output=True, text=True)
-        if proc.returncode == 0 or ".lock" not in proc.stderr:
-            break
-        time.sleep(0.5 * (attempt + 1))
-    return proc
-
-
-def git_output(*args):
-    """The output of a git command in the repository, or None if it failed."""
-    proc = git(ROOT, *args)
-    return proc.stdout.strip() if proc.returncode == 0 else None
-
-
-def project_files(script):
-    """The repository's files that a run of the script reads: the script and every module of
-    the repository it imports, and theirs in turn (sumtree.py for the PER scripts)."""
-    files, todo = set(), [f"{script}.py"]
-    while todo:
-        name = todo.pop()
-        if name in files:
-            continue
-        files.add(name)
-        for node in ast.walk(ast.parse((ROOT / name).read_text())):
-            if isinstance(node, ast.Import):
-                modules = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                modules = [node.module]
-            else:
-                continue
-            todo += [f"{m}.py" for m in modules if (ROOT / f"{m}.py").is_file()]
-    return sorted(files)
-
-
-def machine():
-    """The versions of python and the packages a run uses, and the CPU model: a run reproduces
-    on the same machine with the same versions only (another CPU rounds differently)."""
-    versions = {"python": platform.python_version()}
-    for name in PACKAGES:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = None
-    return {"versions": versions, "cpu": cpu_model()}
-
-
-def cpu_model():
-    """This machine's CPU model, as /proc/cpuinfo names it where there is one."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-        return next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
-
-
-def script_version(script):
-    """Which text of the script and of the files it imports a run about to start reads: the
-    commit, each file's blob hash, the files whose blob differs from the commit's (uncommitted
-    changes, or not committed), and the machine."""
-    files = project_files(script)
-    blobs = {name: git_output("hash-object", name) for name in files}
-    changed = [
-        name for name in files
-        if blobs[name] is None or blobs[name] != git_output("rev-parse", f"HEAD:./{name}")
-    ]  # fmt: skip
-    return {
-        "git_commit": git_output("rev-parse", "HEAD"),
-        "script_blob": blobs[f"{script}.py"],
-        "script_dirty": f"{script}.py" in changed,
-        "files": blobs,
-        "dirty": changed,
-    } | machine()
 
 
 def commit_run(folder):
@@ -737,9 +599,21 @@ class Launch:
     lock: Path
 
 
+def clear_attempts(out, run, allow_dirty):
+    """Remove every attempt at the run that is not done (describe_attempts has named them), and
+    move aside the folders of its name whose config.json cannot be read."""
+    for folder in attempts(out, run):
+        if unusable(str(folder), allow_dirty) is not None:
+            shutil.rmtree(folder)
+    for folder in unreadable(out, run):
+        aside = out / ASIDE / folder.relative_to(out)
+        aside.parent.mkdir(parents=True, exist_ok=True)
+        folder.rename(free_name(aside.parent, aside.name))
+
+
 def start(run, out, allow_dirty=False):
-    """Start a run that is not done, after removing every attempt at it that is unfinished (or
-    dirty, for a sweep without --allow-dirty). Raises Held or Refused instead of starting."""
+    """Start a run that is not done, after clearing the earlier attempts at it
+    (clear_attempts). Raises Held or Refused instead of starting."""
     provenance = script_version(run.script) | {"args": run.args}  # the text about to be read
     if provenance["dirty"] and not allow_dirty:
         raise Refused(f"not started: uncommitted changes in {', '.join(provenance['dirty'])}")
@@ -749,9 +623,7 @@ def start(run, out, allow_dirty=False):
         # this one since, and released its lock.
         if done := done_folder(out, run, allow_dirty):
             raise Held(f"finished meanwhile by another sweep: {done}")
-        for folder in attempts(out, run):
-            if not counts_as_done(folder, allow_dirty):
-                shutil.rmtree(folder)
+        clear_attempts(out, run, allow_dirty)
         staging = out / RUNNING / run.key
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir(parents=True)
@@ -778,23 +650,26 @@ def settle(launch, commit):
     """What finish does while it holds the run's lock."""
     code = launch.proc.wait()
     result = Result(launch.run, shlex.join(launch.command), launch.staging / LOG)
-    folders = [path for path in launch.staging.iterdir() if path.is_dir()]
+    folders = [Path(path) for path in find_run_dirs([str(launch.staging)])[0]]
     if code != 0 or len(folders) != 1:
         error = f"exit code {code}" if code else f"{len(folders)} run folders, not 1"
         return dataclasses.replace(result, error=error)
     folder, out = folders[0], launch.staging.parent.parent
-    config = read_config(folder)
-    config["runs_dir"] = str(out)  # where the folder is about to move
+    if reason := unusable(str(folder), allow_dirty=True):
+        return dataclasses.replace(result, error=f"not a whole run: {reason}")
+    config = config_of(folder)
+    config["runs_dir"] = os.path.relpath(out, ROOT)  # where the folder is about to move
     config["provenance"] = launch.provenance
-    if not (same_run(config, launch.run) and finished(folder)):
-        error = "no final evaluation, or config.json lacks a flag as given"
-        return dataclasses.replace(result, error=error)
+    if not same_run(config, launch.run):
+        return dataclasses.replace(result, error="config.json lacks a flag as given")
     # Only finished runs get provenance, so that no analysis pools a run left in _running/.
     (folder / "config.json").write_text(json.dumps(config, indent=2))
     os.replace(launch.staging / LOG, folder / LOG)
-    final = free_name(out, folder.name)
+    relative = folder.relative_to(launch.staging)  # ns/Name-v0__... for a namespaced id
+    final = free_name((out / relative).parent, relative.name)
+    final.parent.mkdir(parents=True, exist_ok=True)
     folder.rename(final)
-    launch.staging.rmdir()
+    shutil.rmtree(launch.staging)
     commit_error = commit_run(final) if commit else None
     return dataclasses.replace(result, log=final / LOG, folder=final, commit_error=commit_error)
 
@@ -906,9 +781,9 @@ def cancel(jobs):
         except Exception:  # the scheduler refused or is unreachable
             left.append(str(job.job_id))
     if cancelled:
-        print(f"sweep.py: cancelled {len(cancelled)} jobs: {' '.join(cancelled)}", file=sys.stderr)
+        print(f"sweep: cancelled {len(cancelled)} jobs: {' '.join(cancelled)}", file=sys.stderr)
     if left:
-        print(f"sweep.py: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}", file=sys.stderr)  # fmt: skip
+        print(f"sweep: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}", file=sys.stderr)  # fmt: skip
 
 
 def log_tail(path, lines=15):
@@ -933,16 +808,16 @@ def uncommitted_files(runs):
 
 
 def describe_attempts(out, runs, allow_dirty):
-    """A line for each folder of these runs that will not count as done: corrupt, or dirty."""
+    """A line for each folder of these runs that is not done, with the reason, and for each
+    folder of their names whose config.json cannot be read: what the runs' starts clear."""
     lines = []
     for run in runs:
         for folder in attempts(out, run):
-            reason = unfinished(folder)
-            if reason and not reason.startswith("unfinished"):
-                lines.append(f"not done: {folder}: {reason}; the run starts again")
-            elif not reason and dirty(read_config(folder)) and not allow_dirty:
-                lines.append(f"not done: {folder}: it ran with uncommitted changes "
-                             "(--allow-dirty counts it); the run starts again")  # fmt: skip
+            if reason := unusable(str(folder), allow_dirty):
+                lines.append(f"not done: {folder}: {reason}; removed when the run starts again")
+        for folder in unreadable(out, run):
+            lines.append(f"not done: {folder}: config.json is missing or broken; moved to "
+                         f"{out / ASIDE} when the run starts again")  # fmt: skip
     return lines
 
 
@@ -1023,11 +898,16 @@ def main(argv=None):
     if args.print_commands:
         return print_commands(runs, args)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # `kill` stops the runs too
+    cli.make_out(str(args.out))
     try:
         code = sweep(runs, args)
     except KeyboardInterrupt:
-        print("sweep.py: interrupted; run the same command again to resume", file=sys.stderr)
+        print("sweep: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    except GitMissing as error:
+        bad_input(f"{error}: the sweep records which commit each run ran")
+    except OSError as error:  # a full disk, a folder made read-only meanwhile
+        cli.fail(f"cannot write in {args.out}: {error.strerror or error}", code=1)
     if code == 0 and args.preset and PRESETS[args.preset].analyze and not args.submitit:
         return analyze(args.out)
     return code
@@ -1035,11 +915,6 @@ def main(argv=None):
 
 def analyze(out):
     """Draw the figures and tables of the runs in out, into out/_analysis/."""
-    command = [sys.executable, str(ROOT / "plots" / "analyze.py"), str(out)]
-    command += ["--out", str(out / "_analysis")]
+    command = [sys.executable, "-m", "plots", "analyze", str(out), "--out", str(out / "_analysis")]
     print(f"analysing: {shlex.join(command)}", flush=True)
-    return subprocess.run(command).returncode
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return subprocess.run(command, cwd=ROOT).returncode

@@ -14,19 +14,18 @@ import numpy as np
 import pytest
 import scipy.stats
 
-PLOTS = pathlib.Path(__file__).resolve().parent.parent / "plots"
-sys.path.insert(0, str(PLOTS))
-
-import analyze  # noqa: E402
-import per_sampling  # noqa: E402
-from estimators import (  # noqa: E402
+from plots import analyze, measures, per_sampling
+from plots.estimators import (
     average_probability_of_improvement,
     iqm,
     pooled_iqm,
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from run_folders import pool_runs  # noqa: E402
+from plots.run_folders import pool_runs
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+PLOTS = REPO / "plots"
 
 ENV = "InvertedPendulum-v5"  # threshold 900
 TOTAL, EVAL_EVERY, EPISODE = 5000, 1000, 100  # 5 evaluations, 50 episodes of 100 steps
@@ -488,8 +487,8 @@ def test_pooling_breaks_a_tie_by_the_newest_run_and_keeps_one_run_a_seed(tmp_pat
 
 
 def analyze_command(*args):
-    command = [sys.executable, str(PLOTS / "analyze.py"), *args, "--reps", "100"]
-    return subprocess.run(command, capture_output=True, text=True, timeout=60)
+    command = [sys.executable, "-m", "plots", "analyze", *args, "--reps", "100"]
+    return subprocess.run(command, capture_output=True, text=True, timeout=60, cwd=REPO)
 
 
 def test_command_writes_the_table_and_figures_and_names_refused_runs(sweep, tmp_path):
@@ -529,7 +528,7 @@ def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
     result = analyze_command(*args, "--out", str(tmp_path / "out"))
     lines = result.stderr.splitlines()
     assert result.returncode == 2
-    assert lines[-1].startswith("error: ") and "Traceback" not in result.stderr
+    assert lines[-1].startswith("plots analyze: error: ") and "Traceback" not in result.stderr
     assert len(lines) == (2 if case == "all refused" else 1)  # the refused run is named first
     assert not (tmp_path / "out").exists()
 

@@ -4,9 +4,9 @@ the 95% percentile bootstrap intervals cover less than 95% at the sweep's seed c
 import numpy as np
 import pytest
 import scipy.stats
-from test_analysis import PLOTS  # first: it puts plots/ on sys.path
+from test_analysis import PLOTS
 
-from bootstrap_coverage import DISTRIBUTIONS, SEEDS, coverage, draw, true_iqm
+from plots.bootstrap_coverage import DISTRIBUTIONS, SEEDS, coverage, draw, true_iqm
 
 
 @pytest.mark.parametrize("name", DISTRIBUTIONS)

@@ -8,7 +8,7 @@ import os
 import pathlib
 
 import pytest
-from test_analysis import (  # first: it puts plots/ on sys.path
+from test_analysis import (
     ENV,
     PROPORTIONAL,
     RANK,
@@ -20,8 +20,7 @@ from test_analysis import (  # first: it puts plots/ on sys.path
     write_csv,
 )
 
-import analyze
-import run_folders
+from plots import analyze, cli, run_folders
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -291,12 +290,12 @@ def test_the_command_exits_2_on_an_unreadable_equivalence_file(tmp_path, monkeyp
     make_run(root, "ddpg_uniform", 1, [1.0] * 5)
     bad = tmp_path / "equivalent_versions.json"
     bad.write_text("{not json")
-    monkeypatch.setattr(analyze, "EQUIVALENCES", bad)
+    monkeypatch.setattr(cli, "EQUIVALENCES", bad)
     with pytest.raises(SystemExit) as exit:
         analyze.main([root, "--out", str(tmp_path / "out"), "--reps", "10"])
     assert exit.value.code == 2
     (line,) = capsys.readouterr().err.splitlines()
-    assert line.startswith(f"error: {os.path.relpath(bad)}: unreadable (JSONDecodeError")
+    assert line.startswith(f"plots: error: {os.path.relpath(bad)}: unreadable (JSONDecodeError")
     assert not (tmp_path / "out").exists()
 
 

@@ -13,10 +13,9 @@ import sys
 import numpy as np
 import pytest
 
-PLOTS = pathlib.Path(__file__).resolve().parent.parent / "plots"
-sys.path.insert(0, str(PLOTS))
+from plots import anchor
 
-import anchor  # noqa: E402
+REPO = pathlib.Path(__file__).resolve().parent.parent
 
 # Recorded from thu-ml/tianshou at 39acf2094d96268d92ebb54dcbfc3de76d702567 (data/anchor/README.md):
 # our file -> (git blob of the source path, sha256 of its bytes).
@@ -43,7 +42,7 @@ ENV = "Hopper-v5"  # the task of the synthetic runs; its anchor is Hopper-v3
 
 @pytest.mark.parametrize("name", sorted(SOURCE))
 def test_committed_files_are_the_sources_bytes(name):
-    data = (PLOTS.parent / "data" / "anchor" / name).read_bytes()
+    data = (REPO / "data" / "anchor" / name).read_bytes()
     blob, sha256 = SOURCE[name]
     assert hashlib.sha256(data).hexdigest() == sha256
     assert hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest() == blob  # git hash-object
@@ -154,11 +153,9 @@ def test_a_step_without_an_evaluation_of_ours_is_not_interpolated(tmp_path):
 
 
 def run_cli(*args):
-    script = str(PLOTS / "anchor.py")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, script, *map(str, args)], capture_output=True, text=True, env=env
-    )
+    command = [sys.executable, "-m", "plots", "anchor", *map(str, args)]
+    return subprocess.run(command, capture_output=True, text=True, env=env, cwd=REPO)
 
 
 def test_cli_writes_the_table_and_the_figure(tmp_path):

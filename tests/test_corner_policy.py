@@ -13,11 +13,10 @@ import pytest
 import torch
 
 REPO = Path(__file__).resolve().parent.parent
-TOOL = REPO / "plots" / "corner_policy.py"
-sys.path.insert(0, str(TOOL.parent))
-import corner_policy  # noqa: E402
-import tiny_env  # noqa: E402  (registers TinyChain-v0 and TinyChainSkewed-v0)
-from ddpg_uniform import Actor, CsvLog, evaluate, make_env  # noqa: E402
+import tiny_env  # registers TinyChain-v0 and TinyChainSkewed-v0
+from ddpg_uniform import Actor, CsvLog, evaluate, make_env
+
+from plots import corner_policy
 
 EVAL_FIELDS = ["global_step", "eval_return_mean", "eval_return_std", "eval_return_min",
                "eval_return_max"]  # fmt: skip
@@ -104,9 +103,8 @@ def test_a_task_whose_steps_draw_random_numbers_stops_the_check(tmp_path, capsys
     folder = write_run(tmp_path, "NoisyTinyChain-v0", 0, 1, [actor_for("NoisyTinyChain-v0")])
     with pytest.raises(corner_policy.StepsDrawRandomNumbers):
         corners(folder)
-    monkeypatch.setattr(sys, "argv", ["corner_policy.py", str(folder)])
     with pytest.raises(SystemExit) as exit_:
-        corner_policy.main()
+        corner_policy.main([str(folder)])
     assert exit_.value.code == 1
     captured = capsys.readouterr()
     assert captured.err.count("\n") == 1 and "draw random numbers" in captured.err
@@ -115,8 +113,8 @@ def test_a_task_whose_steps_draw_random_numbers_stops_the_check(tmp_path, capsys
 
 def run_tool(*args, cwd=None):
     return subprocess.run(
-        [sys.executable, str(TOOL), *map(str, args)],
-        capture_output=True, text=True, timeout=300, cwd=cwd,
+        [sys.executable, "-m", "plots", "corner-policy", *map(str, args)],
+        capture_output=True, text=True, timeout=300, cwd=cwd or REPO,
     )  # fmt: skip
 
 
@@ -127,7 +125,7 @@ def test_command_line_prints_and_writes_the_table(tmp_path):
     proc = run_tool(run, "--out", out)
     assert proc.returncode == 0, proc.stderr
     row = "Hopper-v5__x__1__1 | (+1, +1, +1) | 1 of 2 | 2,000 | 2,000"
-    assert proc.stdout.splitlines() == [row]
+    assert proc.stdout.splitlines() == [row, f"wrote {out}"]
     assert out.read_text().splitlines()[2] == f"| {row} |"
 
 

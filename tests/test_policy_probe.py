@@ -12,11 +12,10 @@ import pytest
 import torch
 
 REPO = Path(__file__).resolve().parent.parent
-PROBE = REPO / "plots" / "policy_probe.py"
-sys.path.insert(0, str(PROBE.parent))
-import policy_probe  # noqa: E402
-import tiny_env  # noqa: E402  (registers TinyChain-v0 and TinyChainSkewed-v0)
-from ddpg_uniform import Actor, evaluate, make_env  # noqa: E402
+import tiny_env  # registers TinyChain-v0 and TinyChainSkewed-v0
+from ddpg_uniform import Actor, evaluate, make_env
+
+from plots import policy_probe
 
 
 def save_run(folder, env_id, seed, biases=None, hidden=None):
@@ -97,7 +96,8 @@ def test_plays_the_first_episodes_of_the_evaluation_environment(tmp_path):
 
 def run_probe(*args):
     return subprocess.run(
-        [sys.executable, str(PROBE), *map(str, args)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "plots", "policy-probe", *map(str, args)],
+        capture_output=True, text=True, timeout=120, cwd=REPO,
     )
 
 
@@ -130,7 +130,7 @@ def bad_runs(tmp_path_factory):
         (
             "no config",
             ["{tmp}/noconfig"],
-            "cannot read env_id, seed and the layer sizes from config.json",
+            "cannot read env_id and seed from config.json",
         ),
         ("not a model", ["{tmp}/garbage"], "cannot load the actor from model.pt"),
         ("other task", ["{tmp}/other"], "does not fit Hopper-v5's spaces"),

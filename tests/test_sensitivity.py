@@ -11,9 +11,9 @@ import sys
 
 import numpy as np
 import pytest
-from test_analysis import PLOTS, table_row, write_csv  # first: it puts plots/ on sys.path
+from test_analysis import REPO, table_row, write_csv
 
-import sensitivity
+from plots import cli, run_folders, sensitivity
 
 IDP, HOPPER, CHEETAH = "InvertedDoublePendulum-v5", "Hopper-v5", "HalfCheetah-v5"
 SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
@@ -86,7 +86,7 @@ def study_runs(tmp_path):
 
 
 def study_of(folders, seeds=None):
-    runs, refused = sensitivity.usable_runs(folders, sensitivity.read_equivalences({}))
+    runs, refused = run_folders.usable_runs(folders, run_folders.read_equivalences({}))
     assert refused == []
     return sensitivity.build_study([run for run in runs if seeds is None or run.seed in seeds])
 
@@ -325,7 +325,7 @@ def test_the_seeds_filter(study_runs, tmp_path, capsys):
     assert "12 usable runs of other seeds or tasks (--seeds, --env-ids) not used." in markdown
     study = study_of(study_runs, seeds={1, 3})
     assert [r.seed for r in study.tasks[IDP, 5000][UNIFORM]["default"].runs] == [1, 3]
-    assert sensitivity.parse_seeds(["1-3", "7"]) == {1, 2, 3, 7}
+    assert cli.parse_seeds(["1-3", "7"]) == [1, 2, 3, 7]
 
 
 def test_stage_2_default_points_from_the_reproduction_and_one_setting(tmp_path, capsys):
@@ -364,9 +364,9 @@ def test_stage_2_default_points_from_the_reproduction_and_one_setting(tmp_path, 
 
 def test_the_command_writes_the_table_and_the_figure_and_repeats_itself(study_runs, tmp_path):
     out = tmp_path / "out"
-    script = str(PLOTS / "sensitivity.py")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    command = [sys.executable, script, *study_runs, "--out", str(out), "--reps", "200"]
+    command = [sys.executable, "-m", "plots", "sensitivity", *study_runs, "--out", str(out)]
+    command += ["--reps", "200"]
     outputs = []
     for _ in range(2):
         done = subprocess.run(command, capture_output=True, text=True, env=env)
@@ -376,7 +376,7 @@ def test_the_command_writes_the_table_and_the_figure_and_repeats_itself(study_ru
         outputs.append((table.read_bytes(), figure.read_bytes()))
     assert outputs[0] == outputs[1] and len(outputs[0][1]) > 10_000
     first = outputs[0][0].decode().splitlines()[2]
-    assert first.startswith(f"Made by `python plots/sensitivity.py {study_runs[0]} ")
+    assert first.startswith(f"Made by `python -m plots sensitivity {study_runs[0]} ")
 
 
 @pytest.mark.parametrize(
@@ -384,7 +384,7 @@ def test_the_command_writes_the_table_and_the_figure_and_repeats_itself(study_ru
     [
         (["missing-folder"], "no such folder: missing-folder"),
         (["EMPTY"], "no run folders"),
-        (["RUNS", "--seeds", "1-"], "--seeds: '1-' is neither a seed nor a range like 1-5"),
+        (["RUNS", "--seeds", "1-"], "--seeds: '1-' is neither a seed nor a range like 1-10"),
         (["RUNS", "--seeds", "1", "5-1"], "--seeds: '5-1'"),
         (["RUNS", "--seeds", "1,3"], "--seeds: '1,3'"),
         (["RUNS", "--seeds", "one"], "--seeds: 'one'"),
@@ -408,7 +408,7 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, flag
         sensitivity.main(argv)
     assert exit.value.code == 2
     (line,) = capsys.readouterr().err.splitlines()
-    assert line.startswith("error: ") and message in line
+    assert ": error: " in line and message in line
     assert not (tmp_path / "out").exists() and file.read_text() == ""
 
 
@@ -417,7 +417,7 @@ def test_an_unreadable_equivalence_file_is_bad_input(tmp_path, capsys, monkeypat
     write_cells(runs, {k: v for k, v in IDP_CELLS.items() if not k[1]})
     bad = tmp_path / "equivalent_versions.json"
     bad.write_text("{not json")
-    monkeypatch.setattr(sensitivity, "EQUIVALENCES", bad)
+    monkeypatch.setattr(cli, "EQUIVALENCES", bad)
     with pytest.raises(SystemExit) as exit:
         sensitivity.main([str(runs), "--out", str(tmp_path / "out")])
     assert exit.value.code == 2

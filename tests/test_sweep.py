@@ -1,4 +1,4 @@
-"""Tests of the sweep runner, sweep/sweep.py.
+"""Tests of the sweep runner, sweep/sweep.py (`python -m sweep`).
 
 * the grid: expansion order, seed specs, the paper preset, how a run is recognised in config.json
 * --print-commands: one command per run, nothing written
@@ -10,7 +10,6 @@
 
 import csv
 import importlib.metadata
-import importlib.util
 import json
 import os
 import shlex
@@ -24,9 +23,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-SPEC = importlib.util.spec_from_file_location("sweep_runner", REPO / "sweep" / "sweep.py")
-sweep = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(sweep)
+from plots import cli, provenance
+from plots import run_folders as analysis_runs
+from sweep import sweep
 
 TINY = ["--learning-starts", "100", "--eval-every", "100", "--eval-episodes", "1"]
 GRID = ["--scripts", "ddpg_uniform", "--env-ids", "Pendulum-v1", "--total-timesteps", "200"]
@@ -38,9 +37,12 @@ def git(repo, *args):
 
 
 def make_repo(path):
-    """A git repository with the runner and ddpg_uniform.py as they are now, committed."""
+    """A git repository with the runner, the analysis it reads runs with, and ddpg_uniform.py as
+    they are now, committed."""
     (path / "sweep").mkdir(parents=True)
-    for name in ["ddpg_uniform.py", "sweep/sweep.py", "sweep/slurm.sbatch", ".gitignore"]:
+    shutil.copytree(REPO / "plots", path / "plots", ignore=shutil.ignore_patterns("__pycache__"))
+    sweep_files = ["sweep.py", "__init__.py", "__main__.py", "slurm.sbatch"]
+    for name in ["ddpg_uniform.py", ".gitignore", *(f"sweep/{f}" for f in sweep_files)]:
         shutil.copy(REPO / name, path / name)
     git(path, "init", "-q")
     git(path, "config", "user.name", "test")
@@ -51,8 +53,8 @@ def make_repo(path):
 
 
 def run_sweep(repo, out, *args, env=ENV):
-    command = [sys.executable, str(repo / "sweep" / "sweep.py"), "--out", str(out), *args]
-    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    command = [sys.executable, "-m", "sweep", "--out", str(out), *args]
+    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=300, cwd=repo)
 
 
 def run_folders(out, prefix=""):
@@ -80,8 +82,8 @@ def test_expand_goes_seed_by_seed_then_task_then_script():
 
 
 def test_parse_seeds():
-    assert sweep.parse_seeds(["1-3", "7"]) == [1, 2, 3, 7]
-    assert sweep.parse_seeds(["0"]) == [0]
+    assert cli.parse_seeds(["1-3", "7"]) == [1, 2, 3, 7]
+    assert cli.parse_seeds(["0"]) == [0]
 
 
 def test_paper_preset():
@@ -124,9 +126,9 @@ def test_same_run(recorded, values, same):
 
 
 def test_project_files_follow_the_imports():
-    assert sweep.project_files("ddpg_uniform") == ["ddpg_uniform.py"]
+    assert provenance.project_files("ddpg_uniform") == ["ddpg_uniform.py"]
     for script in ["ddpg_per_proportional", "ddpg_per_rank"]:
-        assert sweep.project_files(script) == [f"{script}.py", "sumtree.py"]
+        assert provenance.project_files(script) == [f"{script}.py", "sumtree.py"]
 
 
 def test_an_uncommitted_sumtree_makes_a_per_run_dirty(tmp_path, monkeypatch):
@@ -135,7 +137,7 @@ def test_an_uncommitted_sumtree_makes_a_per_run_dirty(tmp_path, monkeypatch):
         shutil.copy(REPO / name, repo / name)
     git(repo, "add", ".")
     git(repo, "commit", "-q", "-m", "PER")
-    monkeypatch.setattr(sweep, "ROOT", repo)
+    monkeypatch.setattr(provenance, "ROOT", repo)
     clean = sweep.script_version("ddpg_per_rank")
     assert clean["dirty"] == [] and clean["script_dirty"] is False
     assert clean["files"]["sumtree.py"] == git(repo, "rev-parse", "HEAD:sumtree.py")
@@ -143,7 +145,7 @@ def test_an_uncommitted_sumtree_makes_a_per_run_dirty(tmp_path, monkeypatch):
     changed = sweep.script_version("ddpg_per_rank")
     assert changed["dirty"] == ["sumtree.py"] and changed["script_dirty"] is False
     assert changed["files"]["sumtree.py"] == git(repo, "hash-object", "sumtree.py")
-    assert sweep.dirty({"provenance": changed}) and not sweep.dirty({"provenance": clean})
+    assert analysis_runs.provenance_refusal(changed) and not analysis_runs.provenance_refusal(clean)
     assert sweep.uncommitted_files([sweep.Run("ddpg_per_rank", "E", 1, 1)]) == ["sumtree.py"]
     assert sweep.uncommitted_files([sweep.Run("ddpg_uniform", "E", 1, 1)]) == []
 
@@ -158,13 +160,15 @@ def test_same_run_boolean_flags():
 
 
 def finished_run(out, name, env_id, sps, total=200, provenance=True, last=None, cpu=None):
-    """A run folder in out whose progress.csv ends at the given steps per second."""
-    folder = out / name
+    """A run folder in out (its unix time the letter `name`'s code) whose progress.csv ends at
+    the given steps per second."""
+    folder = out / f"{env_id}__ddpg_uniform__1__{ord(name)}"
     folder.mkdir(parents=True)
     config = {"env_id": env_id, "total_timesteps": total}
-    config |= {"provenance": {} if cpu is None else {"cpu": cpu}} if provenance else {}
+    config |= {"provenance": {"script_dirty": False} | ({"cpu": cpu} if cpu else {})} if provenance else {}
     (folder / "config.json").write_text(json.dumps(config))
-    (folder / "eval.csv").write_text(f"global_step\n{total if last is None else last}\n")
+    last = total if last is None else last
+    (folder / "eval.csv").write_text(f"global_step,eval_return_mean\n{last},1.0\n")
     (folder / "progress.csv").write_text(f"global_step,sps\n10,{sps * 3}\n{total - 5},{sps}\n")
 
 
@@ -236,12 +240,12 @@ def test_run_local_starts_only_the_runs_that_end_before_the_deadline(monkeypatch
 
 def test_print_commands_into_a_closed_pipe_is_no_error(tmp_path):
     # 2,000 lines, more than a pipe holds: the runner is still writing when the reader stops
-    command = [sys.executable, str(REPO / "sweep" / "sweep.py"), *GRID, "--seeds", "1-2000",
+    command = [sys.executable, "-m", "sweep", *GRID, "--seeds", "1-2000",
                "--out", str(tmp_path / "out"), "--print-commands"]  # fmt: skip
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV, cwd=REPO)  # fmt: skip
     first = proc.stdout.readline()
     proc.stdout.close()  # as `| head -1` does
-    assert proc.wait(timeout=120) == 0 and first.startswith(sys.executable.encode())
+    assert proc.wait(timeout=120) == 0 and first.startswith(f"cd {REPO} && ".encode())
     assert proc.stderr.read() == b""
 
 
@@ -251,8 +255,8 @@ def test_print_commands(tmp_path):
     lines = proc.stdout.splitlines()
     assert proc.returncode == 0 and len(lines) == 105 and not out.exists()
     words = shlex.split(lines[0])
-    assert words[:2] == [sys.executable, str(REPO / "sweep" / "sweep.py")]
-    assert words[2:] == ["--out", str(out), "--scripts", "ddpg_uniform", "--env-ids",
+    assert words[:6] == ["cd", str(REPO), "&&", sys.executable, "-m", "sweep"]
+    assert words[6:] == ["--out", str(out), "--scripts", "ddpg_uniform", "--env-ids",
                          "InvertedPendulum-v5", "--seeds", "1", "--total-timesteps", "50000",
                          "--commit", "--", "--eval-every", "1000"]  # fmt: skip
     assert "Hopper-v5" in lines[60] and "300000" in lines[60]
@@ -293,14 +297,14 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, capsys):
         sweep.main(["--out", str(out), *BAD_INPUT[case]])
     captured = capsys.readouterr()
     assert exit_info.value.code == 2
-    assert captured.out == "" and captured.err.startswith("sweep.py: error: ")
+    assert captured.out == "" and captured.err.startswith("sweep: error: ")
     assert captured.err.count("\n") == 1 and not out.exists()
 
 
 def test_bad_input_as_a_program(tmp_path):
     proc = run_sweep(REPO, tmp_path / "out", *ONE[:3], "x", "--total-timesteps", "100")
     assert proc.returncode == 2 and proc.stdout == "" and not (tmp_path / "out").exists()
-    assert proc.stderr.startswith("sweep.py: error: --seeds") and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("sweep: error: --seeds") and proc.stderr.count("\n") == 1
 
 
 # ------------------------------------------------------------------------ real runs
@@ -369,7 +373,7 @@ def test_finished_run_is_in_out(sweeps):
     (folder,) = run_folders(out)
     assert folder.name.split("__")[:3] == ["Pendulum-v1", "ddpg_uniform", "1"]
     assert last_step(folder) == 200 and (folder / "sweep.log").exists()
-    assert config(folder)["runs_dir"] == str(out)
+    assert config(folder)["runs_dir"] == os.path.relpath(out, sweeps["repo"])  # no machine's path
 
 
 def test_provenance(sweeps):
@@ -392,7 +396,7 @@ def test_a_changed_script_is_refused_without_allow_dirty(sweeps):
     proc = sweeps["refused"]
     assert proc.returncode == 2
     last = proc.stderr.splitlines()[-1]  # after the command line that slurm.sbatch echoes
-    assert last == "sweep.py: error: uncommitted changes in ddpg_uniform.py: commit them first, or pass --allow-dirty (no analysis pools such runs)"  # fmt: skip
+    assert last == "sweep: error: uncommitted changes in ddpg_uniform.py: commit them first, or pass --allow-dirty (no analysis pools such runs)"  # fmt: skip
     assert not [
         f for f in run_folders(sweeps["dirty"] / "sweep" / "runs") if config(f)["seed"] == 3
     ]
@@ -505,7 +509,7 @@ def test_flags_are_checked_against_the_script_before_any_run(flags, tmp_path, ca
     with pytest.raises(SystemExit) as exit_info:
         sweep.main(argv)
     assert exit_info.value.code == 2 and not (tmp_path / "out").exists()
-    assert capsys.readouterr().err == f"sweep.py: error: the flags after --: {FLAG_ERRORS[flags]}\n"
+    assert capsys.readouterr().err == f"sweep: error: the flags after --: {FLAG_ERRORS[flags]}\n"
 
 
 def test_flags_each_script_takes_pass(tmp_path):
@@ -582,48 +586,100 @@ def test_out_naming_a_file_is_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         sweep.main(["--out", str(tmp_path / "file"), *GRID, "--seeds", "1"])
     assert exit_info.value.code == 2
-    assert capsys.readouterr().err == f"sweep.py: error: --out {tmp_path / 'file'}: not a folder\n"
+    assert capsys.readouterr().err == f"sweep: error: --out {tmp_path / 'file'}: not a folder\n"
 
 
 CORRUPT_EVALS = {
-    "empty last global_step": ("global_step,eval_return_mean\n100,1.0\n,2.0\n", "eval.csv's last row is incomplete"),
-    "a float step": ("global_step,eval_return_mean\n200.0,1.0\n", "eval.csv's last global_step is '200.0', not a step"),
-    "no global_step column": ("step,eval_return_mean\n200,1.0\n", "eval.csv has no global_step column"),
-    "half-written last row": ("global_step,eval_return_mean,eval_return_std\n200,10\n", "eval.csv's last row is incomplete"),
-    "not utf-8": (b"\xff\xfe\x00", "eval.csv cannot be read"),
+    "empty last global_step": ("global_step,eval_return_mean\n100,1.0\n,2.0\n", "eval.csv line 3, column global_step: empty"),
+    "no global_step column": ("step,eval_return_mean\n200,1.0\n", "eval.csv lacks one of the columns"),
+    "half-written last row": ("global_step,eval_return_mean,eval_return_std\n200,10\n", "eval.csv line 2: 2 fields"),
+    "not utf-8": (b"\xff\xfe\x00", "unreadable (UnicodeDecodeError"),
+    "empty": ("", "eval.csv lacks one of the columns"),
+    "steps out of order": ("global_step,eval_return_mean\n100,1.0\n50,1.0\n200,1.0\n", "eval.csv: steps not strictly increasing"),
+    "a step past the budget": ("global_step,eval_return_mean\n100,1.0\n300,1.0\n", "eval.csv: step 300 passes total_timesteps 200"),
+    "cut short": ("global_step,eval_return_mean\n100,1.0\n", "incomplete: eval.csv reaches step 100"),
 }  # fmt: skip
+PROGRESS = "global_step,episodic_return,episodic_length,sps,replay_age\n100,1.0,100,50,\n200,1.0,100,50,3\n"
+
+
+def write_attempt(out, run, evals="global_step,eval_return_mean\n100,1.0\n200,2.0\n",
+                  progress=PROGRESS, counts="replays,transitions\n0,200\n"):  # fmt: skip
+    """A folder of the run in out, as the scripts and the sweep leave it; None drops a file."""
+    folder = out / f"{run.name}__1"
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps(fake_config(run.args) | {"provenance": {
+        "args": run.args, "script_dirty": False}}))  # fmt: skip
+    for name, text in [("eval.csv", evals), ("progress.csv", progress), ("replay_counts.csv", counts)]:  # fmt: skip
+        if text is not None:
+            write = (folder / name).write_bytes if isinstance(text, bytes) else (folder / name).write_text  # fmt: skip
+            write(text)
+    return folder
 
 
 @pytest.mark.parametrize("case", CORRUPT_EVALS)
 def test_a_corrupt_run_folder_is_not_done_and_named(case, tmp_path):
     text, reason = CORRUPT_EVALS[case]
     run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ())
-    folder = tmp_path / f"{run.name}__1"
-    folder.mkdir()
-    (folder / "config.json").write_text(json.dumps(fake_config(run.args)))
-    write = (folder / "eval.csv").write_bytes if isinstance(text, bytes) else (folder / "eval.csv").write_text  # fmt: skip
-    write(text)
-    assert sweep.unfinished(folder).startswith("corrupt: " + reason)
+    folder = write_attempt(tmp_path, run, evals=text)
+    assert analysis_runs.unusable(str(folder)).startswith(reason)  # the analysis's own test
     assert sweep.done_folder(tmp_path, run) is None
     (line,) = sweep.describe_attempts(tmp_path, [run], allow_dirty=False)
-    assert line.startswith(f"not done: {folder}: corrupt: {reason}") and line.endswith(
-        "starts again"
-    )
+    assert line.startswith(f"not done: {folder}: {reason}") and line.endswith("starts again")
     assert sweep.expected_seconds(run, sweep.finished_speeds(tmp_path)) is None
 
 
-def test_corrupt_config_and_unfinished_runs(tmp_path):
-    folder = tmp_path / "run"
-    folder.mkdir()
-    (folder / "config.json").write_text('["not", "an", "object"]')
-    assert sweep.unfinished(folder) == "corrupt: config.json is missing or not a JSON object"
-    (folder / "config.json").write_text(json.dumps({"total_timesteps": "200"}))
-    assert sweep.unfinished(folder).startswith("corrupt: config.json's total_timesteps is '200'")
-    (folder / "config.json").write_text(json.dumps({"total_timesteps": 200}))
-    (folder / "eval.csv").write_text("global_step,eval_return_mean\n100,1.0\n")
-    assert sweep.unfinished(folder) == "unfinished: eval.csv reaches step 100 of 200"
-    (folder / "eval.csv").write_text("global_step,eval_return_mean\n100,1.0\n200,2.5\n")
-    assert sweep.unfinished(folder) is None and sweep.finished(folder)
+@pytest.mark.parametrize("progress, counts, reason", [
+    (None, "replays,transitions\n0,200\n", "unreadable (FileNotFoundError"),
+    (PROGRESS + "300,1.0,10", "replays,transitions\n0,200\n", "progress.csv line 4: 3 fields"),
+    (PROGRESS, None, "replay_counts.csv is missing"),
+])  # fmt: skip
+def test_a_missing_or_half_written_log_is_not_done(progress, counts, reason, tmp_path):
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ())
+    folder = write_attempt(tmp_path, run, progress=progress, counts=counts)
+    assert analysis_runs.unusable(str(folder)).startswith(reason)
+    assert sweep.done_folder(tmp_path, run) is None
+    write_attempt(tmp_path / "whole", run)
+    assert sweep.done_folder(tmp_path / "whole", run) is not None  # the same run, whole: done
+
+
+def test_a_folder_of_the_run_with_a_broken_config_is_named_and_moved_aside(tmp_path):
+    run = sweep.Run("ddpg_uniform", "Pendulum-v1", 1, 200, ())
+    folder = write_attempt(tmp_path, run)
+    (folder / "config.json").write_text("{half")
+    broken = tmp_path / f"{run.name}__2"
+    broken.mkdir()  # no config.json at all
+    assert sweep.done_folder(tmp_path, run) is None
+    lines = sweep.describe_attempts(tmp_path, [run], allow_dirty=False)
+    assert lines == [f"not done: {f}: config.json is missing or broken; moved to "
+                     f"{tmp_path / sweep.ASIDE} when the run starts again" for f in (folder, broken)]  # fmt: skip
+    sweep.clear_attempts(tmp_path, run, allow_dirty=False)
+    assert not folder.exists() and (tmp_path / sweep.ASIDE / folder.name / "config.json").exists()
+    assert (tmp_path / sweep.ASIDE / broken.name).is_dir()
+
+
+def test_a_seed_range_too_long_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["--out", str(tmp_path / "out"), *GRID, "--seeds", "1-100000000"])
+    assert exit_info.value.code == 2 and not (tmp_path / "out").exists()
+    assert capsys.readouterr().err == "sweep: error: --seeds: 1-100000000 names more than 10,000 seeds\n"
+
+
+def test_an_unwritable_out_is_one_line(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    out = tmp_path / "file" / "out"  # below a file: it cannot be made
+    with pytest.raises(SystemExit) as exit_info:
+        sweep.main(["--out", str(out), *GRID, "--seeds", "1", "--", *TINY])
+    lines = capsys.readouterr().err.splitlines()
+    assert exit_info.value.code == 2 and lines == [f"sweep: error: --out {out}: Not a directory"]
+
+
+def test_no_git_on_path_is_one_line(tmp_path):
+    (tmp_path / "bin").mkdir()
+    env = ENV | {"PATH": str(tmp_path / "bin")}  # the sweep runs python as sys.executable
+    proc = run_sweep(REPO, tmp_path / "out", *GRID, "--seeds", "1", "--", *TINY, env=env)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.splitlines()[-1].startswith("sweep: error: cannot run git: ")
+    assert "Traceback" not in proc.stderr
 
 
 def test_expected_seconds_reads_the_finished_runs_once_per_sweep(monkeypatch, tmp_path):
@@ -749,8 +805,8 @@ def test_interrupted_submitit_sweep_cancels_its_jobs(monkeypatch, tmp_path, caps
         sweep.run_submitit(runs, args, print)
     assert [job.cancelled for job in jobs] == [True, True, False]
     err = capsys.readouterr().err
-    assert "sweep.py: cancelled 2 jobs: 11_0 11_1\n" in err
-    assert "sweep.py: could not cancel 1 jobs; cancel them with: scancel 11_2\n" in err
+    assert "sweep: cancelled 2 jobs: 11_0 11_1\n" in err
+    assert "sweep: could not cancel 1 jobs; cancel them with: scancel 11_2\n" in err
 
 
 # ------------------------------------------------------------------------------ git
@@ -769,12 +825,12 @@ def test_git_is_retried_on_any_lock(monkeypatch):
         message = messages[len(calls) - 1]
         return subprocess.CompletedProcess(command, 1 if message else 0, "", message)
 
-    monkeypatch.setattr(sweep.subprocess, "run", run)
-    monkeypatch.setattr(sweep.time, "sleep", lambda seconds: None)
-    assert sweep.git(Path("."), "commit").returncode == 0 and len(calls) == 3
+    monkeypatch.setattr(provenance.subprocess, "run", run)
+    monkeypatch.setattr(provenance.time, "sleep", lambda seconds: None)
+    assert provenance.git(Path("."), "commit").returncode == 0 and len(calls) == 3
     calls.clear()
     messages[0] = "fatal: not a git repository"
-    assert sweep.git(Path("."), "commit").returncode == 1 and len(calls) == 1  # no lock: no retry
+    assert provenance.git(Path("."), "commit").returncode == 1 and len(calls) == 1  # no retry
 
 
 def test_a_failed_commit_keeps_the_run_and_is_reported_apart(sweeps, tmp_path):
@@ -791,10 +847,10 @@ def test_a_failed_commit_keeps_the_run_and_is_reported_apart(sweeps, tmp_path):
 def test_the_quick_preset_ends_with_its_analysis(monkeypatch, tmp_path, capsys):
     commands = []
     monkeypatch.setattr(sweep, "sweep", lambda runs, args: 0)
-    monkeypatch.setattr(sweep.subprocess, "run", lambda command: commands.append(command) or subprocess.CompletedProcess(command, 0))  # fmt: skip
+    monkeypatch.setattr(sweep.subprocess, "run", lambda command, cwd: commands.append((command, cwd)) or subprocess.CompletedProcess(command, 0))  # fmt: skip
     assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 0
-    assert commands == [[sys.executable, str(REPO / "plots" / "analyze.py"), str(tmp_path),
-                         "--out", str(tmp_path / "_analysis")]]  # fmt: skip
+    assert commands == [([sys.executable, "-m", "plots", "analyze", str(tmp_path),
+                          "--out", str(tmp_path / "_analysis")], REPO)]  # fmt: skip
     assert sweep.main(["--preset", "paper", "--out", str(tmp_path)]) == 0 and len(commands) == 1
     monkeypatch.setattr(sweep, "sweep", lambda runs, args: 1)  # a run failed: nothing to analyse
     assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 1 and len(commands) == 1
