@@ -1,8 +1,8 @@
 """Steps per second of the three scripts on Hopper-v5, and what prioritized replay costs.
 
-    python benchmarks/bench_sps.py            # about 15 minutes on 2 cores
-    python benchmarks/bench_sps.py --quick    # one round, shorter runs
-    python benchmarks/bench_sps.py --baseline HEAD~1   # also the scripts as at a revision
+    python -m benchmarks.bench_sps            # about 15 minutes on 2 cores
+    python -m benchmarks.bench_sps --quick    # one round, shorter runs
+    python -m benchmarks.bench_sps --baseline HEAD~1   # also the scripts as at a revision
 
 Three measurements, all in this one run, so that their ratios share the machine's state:
 
@@ -24,10 +24,10 @@ every round too, in the same rotation, so that a change's cost is measured in th
 change: each script's SPS now / at REV, and PER / uniform at REV, medians of the rounds' ratios.
 """
 
-import argparse
 import csv
 import glob
 import importlib
+import json
 import os
 import statistics
 import subprocess
@@ -39,9 +39,10 @@ import time
 import numpy as np
 import torch
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
+from plots import cli, provenance
+from plots.provenance import SCRIPTS
+
+ROOT = str(provenance.ROOT)
 BARS = {"defaults (buffer 1e4, batch 32)": 0.95, "buffer 1e6, batch 256": 0.90}  # PER / uniform
 ENV_ID = "Hopper-v5"
 BASELINE_DIR = tempfile.mkdtemp(prefix="bench-baseline-")  # scripts of --baseline REV
@@ -69,7 +70,7 @@ def at_revision(rev, names):
         ["git", "-C", ROOT, "archive", "--format=tar", rev, *names], capture_output=True
     )
     if archive.returncode:
-        sys.exit(f"bench_sps.py: error: --baseline {rev}: {archive.stderr.decode().strip()}")
+        cli.fail(f"--baseline {rev}: {archive.stderr.decode().strip()}")
     with tempfile.TemporaryFile() as f:
         f.write(archive.stdout)
         f.seek(0)
@@ -155,7 +156,8 @@ def replay_step_time(script, buffer_size, batch_size, steps=2000):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    cli.PROG = "benchmarks.bench_sps"
+    parser = cli.Parser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one round of shorter runs")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of every run")
     parser.add_argument("--baseline", metavar="REV", help="also run the scripts as at REV")
@@ -183,6 +185,7 @@ def main():
     if args.only:
         configs = dict([list(configs.items())[0 if args.only == "defaults" else 1]])
     learning_starts = 640
+    print(f"provenance: {json.dumps(provenance.record(SCRIPTS))}")
     print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
     for name, (flags, buffer_size, batch_size) in configs.items():
         sps = {script: [] for script in scripts}
@@ -235,9 +238,8 @@ def main():
             run_script("ddpg_uniform", flags, learning_starts, steps, threads=2)
             for _ in range(rounds)
         )
-        print(
-            f"  ddpg_uniform with 2 torch threads: {two:.1f} SPS ({two / median['ddpg_uniform']:.2f}x)"
-        )
+        speedup = two / median["ddpg_uniform"]
+        print(f"  ddpg_uniform with 2 torch threads: {two:.1f} SPS ({speedup:.2f}x)")
 
 
 if __name__ == "__main__":

@@ -1,21 +1,20 @@
 """Time one PER step (stratified sample of B, then update of those B indices with new priorities).
 
 Compares sumtree.SumTree with a plain pure-Python segment tree (the yardstick) and reports
-RankedPriorities beside it. Prints the bars from the issue with PASS/FAIL and always exits 0.
+RankedPriorities beside it. Prints the bars of benchmarks/README.md with PASS/FAIL and always
+exits 0.
 
-    python benchmarks/bench_sumtree.py
+    python -m benchmarks.bench_sumtree
 """
 
-import pathlib
+import json
 import statistics
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
-
-from sumtree import RankedPriorities, SumTree  # noqa: E402
+from plots import provenance
+from sumtree import RankedPriorities, SumTree
 
 CASES = [(10_000, 32), (1_000_000, 256)]
 BARS = {(10_000, 32): 0.5, (1_000_000, 256): 0.1}  # max SumTree / pure-Python time
@@ -136,6 +135,7 @@ def measure(n, batch_size):
 
 
 def main():
+    print(f"provenance: {json.dumps(provenance.record(['ddpg_per_proportional']))}")
     print(
         "PER step = stratified sample of B + update of those B indices; "
         f"median of {REPEATS} repeats, >= {MIN_REPEAT_SECONDS}s each\n"

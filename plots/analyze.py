@@ -31,7 +31,7 @@ import sys
 import numpy as np
 
 from plots import cli, figures
-from plots.estimators import average_probability_of_improvement, pooled_iqm, pooled_mean
+from plots.estimators import pooled_iqm, pooled_mean
 from plots.measures import (
     BASELINE,
     FINAL_EVALS,

@@ -31,7 +31,8 @@ task of each setting against that base (its own script's runs there): P(setting 
 largest mean critic loss of an episode so far (a critic that diverges shows there first). This is
 how the study of what separates the field runs from Tianshou's is read, one change at a time:
 
-    python -m plots anchor sweep/field sweep/field_probes sweep/cause --base sweep/field --steps 50000 75000 100000 --out results/cause
+    python -m plots anchor sweep/field sweep/field_probes sweep/cause --base sweep/field \\
+        --steps 50000 75000 100000 --out results/cause
 
 Bad input prints one line on stderr and exits with code 2.
 """
@@ -39,7 +40,6 @@ Bad input prints one line on stderr and exits with code 2.
 import dataclasses
 import json
 import os
-import sys
 from collections import defaultdict
 
 import matplotlib.pyplot as plt
@@ -277,8 +277,11 @@ def base_tables(pools, steps, reps, seed):
             "|---|---|---|---|---|---|",
         ]
         for step in steps:
-            bases = {label: returns_at(runs, step) for label, runs in by_label.items()
-                     if label == base_label(label)}  # fmt: skip
+            bases = {
+                label: returns_at(runs, step)
+                for label, runs in by_label.items()
+                if label == base_label(label)
+            }
             for label, runs in by_label.items():  # each setting against its own variant's base
                 base_scores = bases.get(base_label(label), np.array([]))
                 scores = returns_at(runs, step)
@@ -286,8 +289,15 @@ def base_tables(pools, steps, reps, seed):
                     continue
                 p = "n/a"
                 if len(base_scores) and label != base_label(label):
-                    p = cell(interval([[scores], [base_scores]], reps, seed,
-                                      average_probability_of_improvement), 2)  # fmt: skip
+                    p = cell(
+                        interval(
+                            [[scores], [base_scores]],
+                            reps,
+                            seed,
+                            average_probability_of_improvement,
+                        ),
+                        2,
+                    )
                 lines.append(
                     f"| {step:,} | {label} | {len(scores)} | "
                     f"{cell(interval([[scores]], reps, seed), 1)} | {p} "
@@ -463,7 +473,9 @@ def parse_args(argv):
     cli.check_report(args)
     if any(step < 1 for step in args.steps):
         cli.fail(f"--steps must be positive, got {' '.join(map(str, args.steps))}")
-    if args.base and not any(os.path.abspath(args.base) == os.path.abspath(f) for f in args.folders):
+    if args.base and not any(
+        os.path.abspath(args.base) == os.path.abspath(f) for f in args.folders
+    ):
         cli.fail(f"--base {args.base}: not one of the folders given")
     return args
 

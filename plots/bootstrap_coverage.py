@@ -67,7 +67,9 @@ def coverage(mixture, n, trials, reps, seed=0):
 
 def main(argv):
     parser = cli.Parser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="results/bootstrap_coverage", help="folder for coverage.md")
+    parser.add_argument(
+        "--out", default="results/bootstrap_coverage", help="folder for coverage.md"
+    )
     parser.add_argument("--trials", type=int, default=4000, help="samples per cell")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
     args = parser.parse_args(argv)

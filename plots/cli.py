@@ -5,9 +5,10 @@ one error line, one seed syntax, one report scaffold.
   while writing: exit code 1), as argparse and the training scripts do; `Parser` sends
   argparse's own errors through it.
 - `parse_seeds`: `1-10`, `1 2 5`, `1-3 7`, in order; at most MAX_SEEDS.
-- `report_parser`, `check_report`, `usable`, `make_out`, `written`, `write_text`, `skip_lines`: what every
-  report command shares: run folders as arguments, `--out`, `--reps`, `--seed`; outputs
-  written whole or not at all (a `.part` file renamed when whole); the refused runs on stderr.
+- `report_parser`, `check_report`, `usable`, `make_out`, `written`, `write_text`,
+  `skip_lines`: what every report command shares: run folders as arguments, `--out`, `--reps`,
+  `--seed`; outputs written whole or not at all (a `.part` file renamed when whole); the
+  refused runs on stderr.
 """
 
 import argparse

@@ -56,10 +56,12 @@ def read_run(run_dir):
         evaluations = [
             {"step": int(step), "mean": mean, "min": low, "max": high}
             for step, mean, low, high in zip(
-                columns["global_step"], columns["eval_return_mean"],
-                columns["eval_return_min"], columns["eval_return_max"],
+                columns["global_step"],
+                columns["eval_return_mean"],
+                columns["eval_return_min"],
+                columns["eval_return_max"],
             )
-        ]  # fmt: skip
+        ]
     except (RunError, OSError, ValueError, KeyError, TypeError) as error:
         cli.fail(f"{run_dir}: cannot read config.json and eval.csv ({error})")
     if not evaluations or config["eval_episodes"] < 1:

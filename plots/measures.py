@@ -96,7 +96,8 @@ def first_reach(run, threshold):
 def estimate(statistic, *samples, reps, seed):
     """(point, CI low, CI high) of `statistic(*samples)`, each sample a list of tasks' runs. The
     CI is the 95% stratified bootstrap, except for a sample of one run in every task: resampling
-    one run gives it back every time, so its interval would be a point. Low and high are then NaN."""
+    one run gives it back every time, so its interval would be a point. Low and high are then
+    NaN."""
     if any(all(len(task) == 1 for task in sample) for sample in samples):
         return float(statistic(*samples)), np.nan, np.nan
     return tuple(map(float, stratified_bootstrap_ci(statistic, *samples, reps=reps, seed=seed)))

@@ -85,7 +85,9 @@ def cpu_model():
     """This machine's CPU model, as /proc/cpuinfo names it where there is one."""
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
-        return next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
+        return next(
+            line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         return platform.processor() or platform.machine()
 
@@ -120,6 +122,16 @@ def script_version(script, root=None):
     } | machine()
 
 
+def record(scripts, root=None):
+    """One line of provenance for a measurement of these scripts: the commit, the blob of each
+    file they read and which have uncommitted changes, the machine."""
+    versions = [script_version(script, root) for script in scripts]
+    files = {name: blob for version in versions for name, blob in version["files"].items()}
+    dirty = sorted({name for version in versions for name in version["dirty"]})
+    keep = {"git_commit": versions[0]["git_commit"], "files": files, "dirty": dirty}
+    return keep | machine()
+
+
 def field_default(value):
     """The default of one field of Args: `arg(default, help)`, `field(default=...)` or a plain
     value."""
@@ -133,7 +145,9 @@ def script_args(script, root=None):
     """{flag name: (type name, default)} of a script's `Args` dataclass, read from its source:
     the tools never import a training script."""
     tree = ast.parse(((root or ROOT) / f"{script}.py").read_text())
-    args = next(node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args")
+    args = next(
+        node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"
+    )
     return {
         node.target.id: (ast.unparse(node.annotation), field_default(node.value))
         for node in args.body

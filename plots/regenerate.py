@@ -28,6 +28,7 @@ from plots.provenance import ROOT
 # (study, command and its arguments, the output folder's place in them as {out}). The inputs
 # are relative to the repository; the run folders are committed.
 FIELD_RUNS = [f"sweep/field/{name}" for name in ("Hopper-v5__*", "Walker2d-v5__*")]
+# fmt: off
 STUDIES = [
     ("paper", ["analyze", "sweep/paper", "--out", "{out}"]),
     ("field", ["analyze", "sweep/field", "--out", "{out}"]),
@@ -46,7 +47,8 @@ STUDIES = [
     ("quick_example", ["analyze", "sweep/quick_example", "--out", "{out}"]),
     ("per_sampling", ["per-sampling", "--out", "{out}"]),
     ("bootstrap_coverage", ["bootstrap-coverage", "--out", "{out}"]),
-]  # fmt: skip
+]
+# fmt: on
 MADE_BY = re.compile(r"(Made|Written) by `[^`]*`")
 
 

@@ -55,10 +55,24 @@ def place(folder, rev, script):
 
 def launch(folder, script, env_id, steps):
     """Start one run of the script in folder; its run folder goes to folder/runs."""
-    command = [sys.executable, f"{script}.py", "--env-id", env_id, "--seed", "1",
-               "--total-timesteps", str(steps), "--eval-every", "1000", "--threads", "1"]  # fmt: skip
+    command = [
+        sys.executable,
+        f"{script}.py",
+        "--env-id",
+        env_id,
+        "--seed",
+        "1",
+        "--total-timesteps",
+        str(steps),
+        "--eval-every",
+        "1000",
+        "--threads",
+        "1",
+    ]
     log = open(folder / "log.txt", "w")
-    return subprocess.Popen(command, cwd=folder, stdout=log, stderr=subprocess.STDOUT, env=os.environ | ENV), command  # fmt: skip
+    return subprocess.Popen(
+        command, cwd=folder, stdout=log, stderr=subprocess.STDOUT, env=os.environ | ENV
+    ), command
 
 
 def logs(folder):
@@ -101,8 +115,14 @@ def compare(script, old_rev, new_rev, scratch):
             sys.exit(1)
         rows = {name: len(table) for name, table in new.items()}
         print(f"{script} on {env_id}, {steps} steps: identical ({rows})")
-        checks.append({"env_id": env_id, "steps": steps, "command": " ".join(procs[0][1][1:]),
-                       "rows_compared": rows})  # fmt: skip
+        checks.append(
+            {
+                "env_id": env_id,
+                "steps": steps,
+                "command": " ".join(procs[0][1][1:]),
+                "rows_compared": rows,
+            }
+        )
     added = {key: value for key, value in new_config.items() if key not in old_config}
     return checks, added
 
@@ -113,23 +133,31 @@ def record(script, old_rev, new_rev, checks, added):
     old_blob, new_blob = blob_of(text_of(old_rev, name)), blob_of(text_of(new_rev, name))
 
     evidence = {
-        "file": name, "blob": new_blob, "same_as": old_blob,
+        "file": name,
+        "blob": new_blob,
+        "same_as": old_blob,
         "old": git_output("rev-parse", old_rev),
         "new": git_output("rev-parse", new_rev) if new_rev else "working tree",
-        "shared_files": {f: [blob_of(text_of(old_rev, f)), blob_of(text_of(new_rev, f))] for f in SHARED},
+        "shared_files": {
+            f: [blob_of(text_of(old_rev, f)), blob_of(text_of(new_rev, f))] for f in SHARED
+        },
         "compared": "every cell of progress.csv but sps, of eval.csv and of replay_counts.csv",
-        "checks": checks, "added_flags": added,
-    } | machine()  # fmt: skip
+        "checks": checks,
+        "added_flags": added,
+    } | machine()
     EVIDENCE.mkdir(exist_ok=True)
     path = EVIDENCE / f"{new_blob}.json"
     path.write_text(json.dumps(evidence, indent=2) + "\n")
     entries = json.loads(RECORD.read_text()) if RECORD.exists() else {"equivalent": []}
     entry = {
-        "file": name, "blob": new_blob, "same_as": old_blob, "added_flags": added,
+        "file": name,
+        "blob": new_blob,
+        "same_as": old_blob,
+        "added_flags": added,
         "evidence": str(path.relative_to(ROOT)),
         "checked": f"identical logs side by side on {evidence['cpu']}: "
-                   + ", ".join(f"{c['env_id']} {c['steps']} steps" for c in checks),
-    }  # fmt: skip
+        + ", ".join(f"{c['env_id']} {c['steps']} steps" for c in checks),
+    }
     kept = [e for e in entries["equivalent"] if e["blob"] != new_blob]
     entries["equivalent"] = kept + [entry]
     RECORD.write_text(json.dumps(entries, indent=2) + "\n")

@@ -68,48 +68,40 @@ LOCOMOTION = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 # Tianshou's DDPG benchmark settings (examples/mujoco/mujoco_ddpg.py): 1e-3 for both networks,
 # tau 0.005, batch 256, buffer 1e6, no L2, Gaussian noise 0.1 max action (OU with theta 1 is
 # sigma N(0, 1) each step), 25,000 uniformly random actions before the first update.
+# fmt: off
 FIELD = [
-    "--buffer-size",
-    "1000000",
-    "--batch-size",
-    "256",
-    "--actor-lr",
-    "1e-3",
-    "--critic-lr",
-    "1e-3",
-    "--tau",
-    "0.005",
-    "--critic-l2",
-    "0",
-    "--ou-theta",
-    "1",
-    "--ou-sigma",
-    "0.1",
-    "--random-steps",
-    "25000",
-    "--learning-starts",
-    "25000",
+    "--buffer-size", "1000000", "--batch-size", "256", "--actor-lr", "1e-3", "--critic-lr", "1e-3",
+    "--tau", "0.005", "--critic-l2", "0", "--ou-theta", "1", "--ou-sigma", "0.1",
+    "--random-steps", "25000", "--learning-starts", "25000",
 ]
+# fmt: on
 
 
 def with_flags(base, changes):
-    """base's flags (name, value pairs) with the values of changes, and changes' other flags after."""
+    """base's flags (name, value pairs) with the values of changes, and changes' other flags
+    after."""
     pairs = dict(zip(base[::2], base[1::2]))
-    return [token for item in {**pairs, **dict(zip(changes[::2], changes[1::2]))}.items()
-            for token in item]  # fmt: skip
+    return [
+        token
+        for item in {**pairs, **dict(zip(changes[::2], changes[1::2]))}.items()
+        for token in item
+    ]
 
 
 # What makes the field runs differ from Tianshou's DDPG, one change at a time from the field
 # settings: Tianshou's networks whole, each of their three differences from ours, and no random
 # warm-up (the policy's own noisy actions before the first update, as in the paper's runs).
 NO_WARM_UP = ["--random-steps", "0"]
+# fmt: off
 CAUSES = [
-    ["--hidden-1", "256", "--hidden-2", "256", "--critic-action-layer", "1", "--output-init", "0.0625"],
+    ["--hidden-1", "256", "--hidden-2", "256", "--critic-action-layer", "1",
+     "--output-init", "0.0625"],
     ["--hidden-1", "256", "--hidden-2", "256"],
     ["--critic-action-layer", "1"],
     ["--output-init", "0.0577"],  # torch's default init of the 300-unit output layers: 1/sqrt(300)
     NO_WARM_UP,
-]  # fmt: skip
+]
+# fmt: on
 # The settings the sensitivity study varies, one at a time, from the paper's defaults.
 SENSITIVITY = [
     ["--buffer-size", "100000"],
@@ -131,6 +123,7 @@ class Preset:
     analyze: bool = False  # analyse the runs when all are done (python -m plots analyze)
 
 
+# fmt: off
 PRESETS = {
     "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/paper", [
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
@@ -157,7 +150,8 @@ PRESETS = {
     ]),
     "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
                     "sweep/no_l2", [
-        (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000, ["--critic-l2", "0", "--eval-every", "5000"]),
+        (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000,
+         ["--critic-l2", "0", "--eval-every", "5000"]),
     ]),
     "sensitivity": Preset("one setting at a time from the paper's, on InvertedDoublePendulum-v5 "
                           "and Hopper-v5: 165 runs", "sweep/sensitivity", [
@@ -174,7 +168,8 @@ PRESETS = {
         for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
                                       (["Hopper-v5"], 100_000, "5000")]
     ]),
-}  # fmt: skip
+}
+# fmt: on
 
 
 @dataclass(frozen=True)
@@ -315,8 +310,10 @@ def parse_args(argv):
         bad_input(f"--out {args.out}: not a folder")
     grid = [args.env_ids, args.seeds, args.total_timesteps]
     if args.preset and (any(option is not None for option in grid) or extra):
-        bad_input("--preset sets the grid: drop --env-ids, --seeds, --total-timesteps "
-                  "and the flags after --")  # fmt: skip
+        bad_input(
+            "--preset sets the grid: drop --env-ids, --seeds, --total-timesteps "
+            "and the flags after --"
+        )
     if not args.preset and None in grid:
         bad_input("give --env-ids, --seeds and --total-timesteps, or --preset NAME")
     if args.workers < 1 or args.timeout_min < 1:
@@ -464,7 +461,9 @@ def add_speed(speeds, folder):
     except RunError:
         return
     if isinstance(run.provenance, dict) and refusal(run, allow_dirty=True) is None:
-        speeds.setdefault((run.env_id, run.provenance.get("cpu")), []).append(run.progress["sps"][-1])
+        speeds.setdefault((run.env_id, run.provenance.get("cpu")), []).append(
+            run.progress["sps"][-1]
+        )
 
 
 def finished_speeds(out):
@@ -529,8 +528,9 @@ def holder_gone(holder, path):
     if not isinstance(holder, dict):  # unreadable: half-written, or long dead if it is old
         return time.time() - path.stat().st_mtime > 60
     if holder.get("slurm_job") and holder.get("host") != socket.gethostname():
-        proc = subprocess.run(["squeue", "-h", "-j", str(holder["slurm_job"])],
-                              capture_output=True, text=True)  # fmt: skip
+        proc = subprocess.run(
+            ["squeue", "-h", "-j", str(holder["slurm_job"])], capture_output=True, text=True
+        )
         return proc.returncode == 0 and not proc.stdout.strip()
     if holder.get("host") != socket.gethostname():
         return False  # another machine's process: nothing here can tell
@@ -548,7 +548,11 @@ def take_lock(out, run):
     a lock whose process has ended is taken over. Raises Held if another process holds it."""
     path = lock_path(out, run)
     path.parent.mkdir(parents=True, exist_ok=True)
-    me = {"host": socket.gethostname(), "pid": os.getpid(), "slurm_job": os.environ.get("SLURM_JOB_ID")}  # fmt: skip
+    me = {
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "slurm_job": os.environ.get("SLURM_JOB_ID"),
+    }
     for _ in range(3):
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
@@ -565,8 +569,10 @@ def take_lock(out, run):
             who = (
                 f"{holder.get('host')} pid {holder.get('pid')}" if isinstance(holder, dict) else "?"
             )
-            raise Held(f"{who} holds {path} (another sweep is running this run; if none is, "
-                       "remove that file)") from None  # fmt: skip
+            raise Held(
+                f"{who} holds {path} (another sweep is running this run; if none is, "
+                "remove that file)"
+            ) from None
         with os.fdopen(fd, "w") as f:
             json.dump(me, f)
         return path
@@ -631,7 +637,9 @@ def start(run, out, allow_dirty=False):
         command = [sys.executable, script, *run.args, "--runs-dir", str(staging)]
         with open(staging / LOG, "w") as log:
             env = os.environ | THREAD_ENV
-            proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)  # fmt: skip
+            proc = subprocess.Popen(
+                command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
+            )
     except BaseException:
         release_lock(lock)
         raise
@@ -718,8 +726,10 @@ def run_local(runs, out, workers, commit, report, deadline=None, note=print, all
                 if seconds and time.time() + seconds > deadline:
                     if not later:  # the others that do not fit are counted in the summary
                         left = max(deadline - time.time(), 0)
-                        note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
-                             f"{left / 60:.0f} min left; the summary counts any others")  # fmt: skip
+                        note(
+                            f"not started: {run.name}: about {seconds / 60:.0f} min, "
+                            f"{left / 60:.0f} min left; the summary counts any others"
+                        )
                     later.append(run)
                     continue
                 try:
@@ -754,7 +764,9 @@ def run_submitit(runs, args, report):
         **slurm,
     )
     n = len(runs)
-    jobs = executor.map_array(run_one, runs, [args.out] * n, [args.commit] * n, [args.allow_dirty] * n)  # fmt: skip
+    jobs = executor.map_array(
+        run_one, runs, [args.out] * n, [args.commit] * n, [args.allow_dirty] * n
+    )
     pending = list(zip(jobs, runs))
     try:
         while pending:
@@ -765,7 +777,9 @@ def run_submitit(runs, args, report):
                     report(job.result())
                 except Exception as error:  # the job itself failed: killed, timed out, no python
                     lines = str(error).strip().splitlines() or ["?"]
-                    report(Result(run, one_run_command(run, args), job.paths.stderr, error=lines[-1]))  # fmt: skip
+                    report(
+                        Result(run, one_run_command(run, args), job.paths.stderr, error=lines[-1])
+                    )
     except KeyboardInterrupt:
         cancel(job for job, _ in pending)
         raise
@@ -783,7 +797,10 @@ def cancel(jobs):
     if cancelled:
         print(f"sweep: cancelled {len(cancelled)} jobs: {' '.join(cancelled)}", file=sys.stderr)
     if left:
-        print(f"sweep: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}", file=sys.stderr)  # fmt: skip
+        print(
+            f"sweep: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}",
+            file=sys.stderr,
+        )
 
 
 def log_tail(path, lines=15):
@@ -816,8 +833,10 @@ def describe_attempts(out, runs, allow_dirty):
             if reason := unusable(str(folder), allow_dirty):
                 lines.append(f"not done: {folder}: {reason}; removed when the run starts again")
         for folder in unreadable(out, run):
-            lines.append(f"not done: {folder}: config.json is missing or broken; moved to "
-                         f"{out / ASIDE} when the run starts again")  # fmt: skip
+            lines.append(
+                f"not done: {folder}: config.json is missing or broken; moved to "
+                f"{out / ASIDE} when the run starts again"
+            )
     return lines
 
 
@@ -838,8 +857,10 @@ def sweep(runs, args):
     done = [folder for folder in found.values() if folder]
     pending = [run for run, folder in found.items() if not folder]
     if pending and not args.allow_dirty and (changed := uncommitted_files(pending)):
-        bad_input(f"uncommitted changes in {', '.join(changed)}: commit them first, or pass "
-                  "--allow-dirty (no analysis pools such runs)")  # fmt: skip
+        bad_input(
+            f"uncommitted changes in {', '.join(changed)}: commit them first, or pass "
+            "--allow-dirty (no analysis pools such runs)"
+        )
     print(f"{len(runs)} runs: {len(done)} done already, {len(pending)} to run, in {args.out}")
     for line in describe_attempts(args.out, pending, args.allow_dirty):
         print(line, file=sys.stderr)
@@ -859,21 +880,32 @@ def sweep(runs, args):
         run_submitit(pending, args, report)
     else:
         deadline = time.time() + args.hours * 3600 if args.hours else None
-        later = run_local(pending, args.out, args.workers, args.commit, report, deadline,
-                          note=lambda line: bar.write(line, file=sys.stderr),
-                          allow_dirty=args.allow_dirty)  # fmt: skip
+        later = run_local(
+            pending,
+            args.out,
+            args.workers,
+            args.commit,
+            report,
+            deadline,
+            note=lambda line: bar.write(line, file=sys.stderr),
+            allow_dirty=args.allow_dirty,
+        )
     bar.close()
     failed = [result for result in results if result.error]
     skipped = [result for result in results if result.skipped]
     uncommitted += [(r.folder, r.commit_error) for r in results if r.commit_error]
     ran = len(results) - len(failed) - len(skipped)
-    print(f"{ran} runs finished, {len(failed)} failed"
-          + (f", {len(skipped)} skipped (another sweep's)" if skipped else ""))  # fmt: skip
+    print(
+        f"{ran} runs finished, {len(failed)} failed"
+        + (f", {len(skipped)} skipped (another sweep's)" if skipped else "")
+    )
     if later:
         tasks = Counter(run.env_id for run in later)
         counts = ", ".join(f"{env_id} {n}" for env_id, n in tasks.items())
-        print(f"{len(later)} runs not started ({counts}): they would end after --hours "
-              f"{args.hours:g}; run the same command again to do them")  # fmt: skip
+        print(
+            f"{len(later)} runs not started ({counts}): they would end after --hours "
+            f"{args.hours:g}; run the same command again to do them"
+        )
     for result in failed:
         print(f"  failed: {result.run.name}: {result.error}")
         print(f"    command: {result.command}\n    log: {result.log}")

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from plots import analyze, measures, per_sampling
+from plots import analyze, per_sampling
 from plots.estimators import (
     average_probability_of_improvement,
     iqm,

@@ -12,11 +12,12 @@ import gymnasium as gym
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parent.parent
 import tiny_env  # registers TinyChain-v0 and TinyChainSkewed-v0
 from ddpg_uniform import Actor, CsvLog, evaluate, make_env
 
 from plots import corner_policy
+
+REPO = Path(__file__).resolve().parent.parent
 
 EVAL_FIELDS = ["global_step", "eval_return_mean", "eval_return_std", "eval_return_min",
                "eval_return_max"]  # fmt: skip
@@ -68,10 +69,15 @@ def test_finds_the_corners_and_the_evaluations_they_played_on_hopper(tmp_path):
     assert found == {(1, -1, 1): [3000, 4000], (-1, -1, -1): [6000]}
     steps = [EVERY * i for i in range(1, 7)]
     assert corner_policy.describe((1, -1, 1), found[1, -1, 1], steps) == (
-        "(+1, -1, +1)", "2 of 6", "3,000", "no"
+        "(+1, -1, +1)",
+        "2 of 6",
+        "3,000",
+        "no",
     )
     assert corner_policy.describe((-1, -1, -1), found[-1, -1, -1], steps)[1:] == (
-        "1 of 6", "6,000", "6,000"
+        "1 of 6",
+        "6,000",
+        "6,000",
     )
 
 

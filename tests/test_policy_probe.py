@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parent.parent
 import tiny_env  # registers TinyChain-v0 and TinyChainSkewed-v0
 from ddpg_uniform import Actor, evaluate, make_env
 
 from plots import policy_probe
+
+REPO = Path(__file__).resolve().parent.parent
 
 
 def save_run(folder, env_id, seed, biases=None, hidden=None):
@@ -97,7 +98,10 @@ def test_plays_the_first_episodes_of_the_evaluation_environment(tmp_path):
 def run_probe(*args):
     return subprocess.run(
         [sys.executable, "-m", "plots", "policy-probe", *map(str, args)],
-        capture_output=True, text=True, timeout=120, cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
     )
 
 

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from test_analysis import REPO, table_row, write_csv
+from test_analysis import table_row, write_csv
 
 from plots import cli, run_folders, sensitivity
 

@@ -22,10 +22,11 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
 from plots import cli, provenance
 from plots import run_folders as analysis_runs
 from sweep import sweep
+
+REPO = Path(__file__).resolve().parent.parent
 
 TINY = ["--learning-starts", "100", "--eval-every", "100", "--eval-episodes", "1"]
 GRID = ["--scripts", "ddpg_uniform", "--env-ids", "Pendulum-v1", "--total-timesteps", "200"]
@@ -165,7 +166,11 @@ def finished_run(out, name, env_id, sps, total=200, provenance=True, last=None, 
     folder = out / f"{env_id}__ddpg_uniform__1__{ord(name)}"
     folder.mkdir(parents=True)
     config = {"env_id": env_id, "total_timesteps": total}
-    config |= {"provenance": {"script_dirty": False} | ({"cpu": cpu} if cpu else {})} if provenance else {}
+    config |= (
+        {"provenance": {"script_dirty": False} | ({"cpu": cpu} if cpu else {})}
+        if provenance
+        else {}
+    )
     (folder / "config.json").write_text(json.dumps(config))
     last = total if last is None else last
     (folder / "eval.csv").write_text(f"global_step,eval_return_mean\n{last},1.0\n")
@@ -523,8 +528,15 @@ def test_flags_each_script_takes_pass(tmp_path):
 
 
 def test_presets():
-    sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 33, "no-l2": 15, "sensitivity": 165,
-             "replication": 20}
+    sizes = {
+        "paper": 105,
+        "quick": 20,
+        "field": 45,
+        "cause": 33,
+        "no-l2": 15,
+        "sensitivity": 165,
+        "replication": 20,
+    }
     assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
     for name in sweep.PRESETS:
         runs = sweep.preset_runs(name)
@@ -661,7 +673,10 @@ def test_a_seed_range_too_long_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         sweep.main(["--out", str(tmp_path / "out"), *GRID, "--seeds", "1-100000000"])
     assert exit_info.value.code == 2 and not (tmp_path / "out").exists()
-    assert capsys.readouterr().err == "sweep: error: --seeds: 1-100000000 names more than 10,000 seeds\n"
+    assert (
+        capsys.readouterr().err
+        == "sweep: error: --seeds: 1-100000000 names more than 10,000 seeds\n"
+    )
 
 
 def test_an_unwritable_out_is_one_line(tmp_path, capsys):
