@@ -423,3 +423,75 @@ def test_flag_option_writes_flags_as_on_the_command_line():
     assert flag_option("output_init", 0.0577) == "--output-init 0.0577"
     assert flag_option("buffer_size", 100000) == "--buffer-size 100000"
     assert flag_option("cuda", True) == "--cuda" and flag_option("cuda", False) == "--no-cuda"
+
+
+# ---------------------------------------------------------------- logs the analysis must not guess at
+
+
+def rewrite_steps(path, name, steps):
+    """Give a run's log other global_step values, row by row (the rest of each row kept)."""
+    with open(os.path.join(path, name), newline="") as f:
+        header, *rows = list(csv.reader(f))
+    rows = [[str(step), *row[1:]] for step, row in zip(steps, rows)]
+    write_csv(os.path.join(path, name), {h: [r[i] for r in rows] for i, h in enumerate(header)})
+
+
+@pytest.mark.parametrize(
+    "name, steps, reason",
+    [
+        ("eval.csv", [1000, 2000, 2000, 4000, 5000], "eval.csv: steps not strictly increasing"),
+        ("eval.csv", [1000, 3000, 2000, 4000, 5000], "eval.csv: steps not strictly increasing"),
+        ("eval.csv", [1000, 2000, 3000, 4000, 6000], "eval.csv: step 6000 passes total_timesteps"),
+        ("progress.csv", [100, 300, 200], "progress.csv: steps not strictly increasing"),
+    ],
+)
+def test_logs_out_of_order_repeated_or_past_the_budget_are_refused(tmp_path, name, steps, reason):
+    # One extra or misplaced row moves every statistic: the run is refused, by name and reason.
+    root = str(tmp_path / "runs")
+    bad = make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+    make_run(root, "ddpg_uniform", 2, [1.0] * 5)
+    rewrite_steps(bad, name, steps)
+    assert refusals(root)[os.path.basename(bad)].startswith(reason)
+    assert run_folders.unusable(bad).startswith(reason)  # the sweep's test of done, the same
+
+
+def test_every_run_like_folder_that_is_skipped_is_named(tmp_path):
+    root = tmp_path / "runs"
+    make_run(str(root), "ddpg_uniform", 1, [1.0] * 5)
+    bare = root / f"{ENV}__ddpg_uniform__2__1002"
+    bare.mkdir()  # a run folder without config.json
+    odd = root / "copy of a run"
+    odd.mkdir()
+    (odd / "eval.csv").write_text("global_step,eval_return_mean\n")
+    result = analyze_command(str(root), "--out", str(tmp_path / "out"))
+    assert result.returncode == 0, result.stderr
+    assert f"skip {bare}: a run folder without config.json" in result.stderr.splitlines()
+    named = f"skip {odd}: holds eval.csv but is not named env__script__seed__time"
+    assert named in result.stderr.splitlines()
+    table = (tmp_path / "out" / "results.md").read_text()
+    assert f"- `{bare.name}`: a run folder without config.json" in table
+
+
+def test_a_missing_replay_counts_file_is_refused_where_the_run_logs_the_diagnostics(tmp_path):
+    root = str(tmp_path / "runs")
+    path = make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+    os.remove(os.path.join(path, "replay_counts.csv"))
+    assert refusals(root)[os.path.basename(path)].startswith("replay_counts.csv is missing")
+
+
+def test_the_analysis_does_not_depend_on_runs_dir(tmp_path):
+    # runs_dir records where a run was written (an absolute path of another machine, in older
+    # runs): two copies of the same runs that differ in it give the same table.
+    tables = []
+    for runs_dir in ["/home/someone/else", "sweep/paper"]:
+        root = tmp_path / runs_dir.replace("/", "_")
+        for seed in (1, 2):
+            make_run(str(root), "ddpg_uniform", seed, [1.0, 2.0, 3.0, 4.0, 5.0 * seed])
+            make_run(str(root), "ddpg_per_rank", seed, [2.0] * 5)
+        for config in root.glob("*/config.json"):
+            content = json.loads(config.read_text())
+            config.write_text(json.dumps(content | {"runs_dir": runs_dir}))
+        assert analyze_command(str(root), "--out", str(tmp_path / "out")).returncode == 0
+        text = (tmp_path / "out" / "results.md").read_text()
+        tables.append(text.split("\n", 4)[4])  # all but the heading and the Made-by line
+    assert tables[0] == tables[1]

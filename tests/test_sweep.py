@@ -669,6 +669,24 @@ def test_a_folder_of_the_run_with_a_broken_config_is_named_and_moved_aside(tmp_p
     assert (tmp_path / sweep.ASIDE / broken.name).is_dir()
 
 
+def test_an_env_id_with_a_namespace_runs_and_resumes(tmp_path):
+    # The scripts join the run folder's name to --runs-dir as a path: tiny/TinyChain-v0 puts it
+    # in tiny/. The sweep finds it there, counts it done, and the analysis reads it.
+    env_id = "tiny_env:tiny/TinyChain-v0"  # the module registers the id as it is imported
+    env = ENV | {"PYTHONPATH": str(REPO / "tests")}
+    args = ["--scripts", "ddpg_uniform", "--env-ids", env_id, "--total-timesteps", "200"]
+    args += ["--seeds", "1", "--allow-dirty", "--", *TINY]
+    out = tmp_path / "out"
+    first = run_sweep(REPO, out, *args, env=env)
+    assert first.returncode == 0, first.stderr
+    (folder,) = run_folders(out / "tiny_env:tiny")
+    assert folder.name.startswith("TinyChain-v0__ddpg_uniform__1__") and last_step(folder) == 200
+    again = run_sweep(REPO, out, *args, env=env)
+    assert again.returncode == 0 and "1 runs: 1 done already, 0 to run" in again.stdout
+    (run,), refused = analysis_runs.usable_runs([str(out)])
+    assert run.env_id == env_id and refused == []
+
+
 def test_a_seed_range_too_long_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         sweep.main(["--out", str(tmp_path / "out"), *GRID, "--seeds", "1-100000000"])

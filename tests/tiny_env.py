@@ -1,6 +1,7 @@
 """A tiny deterministic environment for testing how the scripts store transitions.
 
-Importing this module registers ``TinyChain-v0`` with gymnasium.
+Importing this module registers ``TinyChain-v0`` (and ``tiny/TinyChain-v0``, the same with a
+namespace) with gymnasium.
 
 * Observation: ``[episode, t]`` (float32), where ``episode`` counts resets of this
   env instance (the first episode is 0) and ``t`` is the step within the episode.
@@ -17,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 ENV_ID = "TinyChain-v0"
+NAMESPACED_ENV_ID = "tiny/TinyChain-v0"  # the same, with a namespace (a slash in the id)
 SKEWED_ENV_ID = "TinyChainSkewed-v0"
 SKEWED_BOUNDS = (-0.5, 2.0)
 TERMINATE_AT = 3
@@ -61,8 +63,9 @@ class TinyChainEnv(gym.Env):
         return self._obs(), reward, terminated, False, {}
 
 
-if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point=TinyChainEnv, max_episode_steps=MAX_EPISODE_STEPS)
+for env_id in (ENV_ID, NAMESPACED_ENV_ID):
+    if env_id not in gym.registry:
+        gym.register(id=env_id, entry_point=TinyChainEnv, max_episode_steps=MAX_EPISODE_STEPS)
 if SKEWED_ENV_ID not in gym.registry:
     low, high = SKEWED_BOUNDS
     gym.register(
