@@ -1,7 +1,7 @@
 #!/bin/bash
 # One sweep run per Slurm array task: task i runs line i of a commands file.
 #
-#   python sweep/sweep.py --preset paper --commit --print-commands > sweep/commands.txt
+#   python -m sweep --preset paper --commit --print-commands > sweep/commands.txt
 #   sbatch --array=1-$(wc -l < sweep/commands.txt)%20 sweep/slurm.sbatch sweep/commands.txt
 #
 # Each line is the sweep runner for one run, so a task whose run is done already exits at once,

@@ -405,7 +405,7 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
 
 def test_the_readme_points_to_the_thresholds_instead_of_copying_them():
     readme = (PLOTS / "README.md").read_text()
-    assert "`THRESHOLDS` in `plots/analyze.py`" in readme
+    assert "`THRESHOLDS` in `plots/measures.py`" in readme
     for env_id in analyze.THRESHOLDS:
         assert f"| {env_id} |" not in readme
 
@@ -544,3 +544,40 @@ def test_rank_probabilities_and_weights_follow_the_formulas():
     weights = per_sampling.importance_weights(p, 0.5)
     ranks = np.arange(1, n + 1)
     np.testing.assert_allclose(weights, (ranks / n) ** (0.7 * 0.5))  # (k / N)^(αβ)
+
+
+def test_the_stratified_bootstrap_is_scipys_with_each_task_a_sample():
+    # scipy.stats.bootstrap, given every task of every sample as a sample of its own and the
+    # percentile method, draws the same resamples from the same generator: the same interval
+    # (to the rounding of its quantile, which it computes otherwise than numpy's percentile).
+    rng = np.random.default_rng(5)
+    per = [rng.normal(size=5), rng.normal(size=7), rng.normal(size=10)]
+    uniform = [rng.normal(size=6), rng.normal(size=5), rng.normal(size=10)]
+    for statistic, samples in [
+        (pooled_iqm, [per]),
+        (average_probability_of_improvement, [per, uniform]),
+    ]:
+        sizes = np.cumsum([len(tasks) for tasks in samples])[:-1]
+
+        def regrouped(*tasks, axis, statistic=statistic, sizes=sizes):
+            groups = np.split(np.arange(len(tasks)), sizes)
+            return statistic(*([tasks[i] for i in g] for g in groups), axis=axis % tasks[0].ndim)
+
+        ours = stratified_bootstrap_ci(statistic, *samples, reps=500, seed=3)
+        flat = [task for tasks in samples for task in tasks]
+        rng = np.random.default_rng(3)
+        scipys = scipy.stats.bootstrap(
+            flat, regrouped, n_resamples=500, axis=0, method="percentile", rng=rng
+        ).confidence_interval
+        assert ours[1] == pytest.approx(scipys.low, abs=1e-12)
+        assert ours[2] == pytest.approx(scipys.high, abs=1e-12)
+
+
+def test_the_committed_results_regenerate():
+    # The regeneration command on three of the studies: every file it writes equals the
+    # committed one, byte for byte, the "Made by" command of a table apart.
+    command = [sys.executable, "-m", "plots", "all", "--check"]
+    command += ["--only", "paper", "learning_check", "quick_example"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines()[-1].endswith("; all equal")

@@ -26,7 +26,13 @@ def test_the_percentile_bootstrap_under_covers_at_five_seeds_and_less_with_more(
 
 
 def test_the_readme_quotes_the_coverage_for_the_sweeps_seed_counts():
+    # Every row of the README's table is a row of the generated table, and none is left out.
     text = (PLOTS / "README.md").read_text()
-    assert "python plots/bootstrap_coverage.py" in text
+    assert "python -m plots bootstrap-coverage" in text
+    made = (PLOTS.parent / "results" / "bootstrap_coverage" / "coverage.md").read_text()
+    rows = [line for line in made.splitlines() if line.startswith("| ") and "%" in line]
+    assert len(rows) == 2 * len(SEEDS)
     for n in SEEDS:
         assert f"| {n} | normal |" in text and f"| {n} | bimodal |" in text
+    for row in rows:
+        assert row in text.splitlines(), row

@@ -295,7 +295,9 @@ def test_the_command_exits_2_on_an_unreadable_equivalence_file(tmp_path, monkeyp
         analyze.main([root, "--out", str(tmp_path / "out"), "--reps", "10"])
     assert exit.value.code == 2
     (line,) = capsys.readouterr().err.splitlines()
-    assert line.startswith(f"plots: error: {os.path.relpath(bad)}: unreadable (JSONDecodeError")
+    assert line.split(": error: ", 1)[1].startswith(
+        f"{os.path.relpath(bad)}: unreadable (JSONDecodeError"
+    )
     assert not (tmp_path / "out").exists()
 
 
