@@ -30,7 +30,7 @@ def test_the_readme_quotes_the_coverage_for_the_sweeps_seed_counts():
     text = (PLOTS / "README.md").read_text()
     assert "python -m plots bootstrap-coverage" in text
     made = (PLOTS.parent / "results" / "bootstrap_coverage" / "coverage.md").read_text()
-    rows = [line for line in made.splitlines() if line.startswith("| ") and "%" in line]
+    rows = [line for line in made.splitlines() if line.startswith("| ") and "±" in line]
     assert len(rows) == 2 * len(SEEDS)
     for n in SEEDS:
         assert f"| {n} | normal |" in text and f"| {n} | bimodal |" in text
