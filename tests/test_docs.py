@@ -366,6 +366,43 @@ def test_pages_numbers_come_from_their_results(page):
     assert not problems, "\n".join(problems)
 
 
+def verdicts(text):
+    """(line number, verdict) of each row of the table under "## The verdicts": its last cell."""
+    rows, inside = [], False
+    for number, line in outside_fences(text):
+        if HEADING.match(line):
+            inside = HEADING.match(line).group(2) == "The verdicts"
+        elif inside and line.startswith("|") and not re.match(r"^\|\s*(#|-)", line):
+            rows.append((number, line.rstrip().rstrip("|").rstrip().rsplit(" | ", 1)[-1]))
+    return rows
+
+
+def linked_results(path, text):
+    """The generated files a piece of a document links to: those it names, and those beside the
+    study pages it names."""
+    targets = {resolve(path, m.group(2).partition("#")[0]) for m in LINK.finditer(text)}
+    folders = {str(Path(t).parent) + "/" for t in targets if t in PAGES}
+    return [p for p in GENERATED if p in targets or any(p.startswith(f) for f in folders)]
+
+
+def test_verdicts_numbers_come_from_results():
+    """Each verdict of REPRODUCTION.md's claims table cites only numbers of the results it links
+    (the paper's own numbers stay in the claim's column)."""
+    rows = verdicts(read("REPRODUCTION.md"))
+    assert len(rows) >= 6, rows
+    problems = []
+    for number, verdict in rows:
+        sources = linked_results("REPRODUCTION.md", verdict)
+        known = {token for path in sources for token in TOKEN.findall(read(path))}
+        prose = LINK.sub(lambda m: m.group(1), CODE_SPAN.sub(" ", verdict))
+        problems += [
+            f"REPRODUCTION.md:{number}: {token} is in none of {', '.join(sources) or 'no file'}"
+            for token in TOKEN.findall(prose)
+            if token not in known
+        ]
+    assert not problems, "\n".join(problems)
+
+
 # The checkers themselves, on known cases.
 
 
@@ -426,6 +463,15 @@ def test_checker_catches_broken_links(repo):
         "#not-a-heading",
         "#part-2",
     ]
+
+
+def test_verdicts_are_the_last_cells_of_the_verdicts_table():
+    text = (
+        "## The verdicts\n\n| # | claim 2000 | our verdict |\n|---|---|---|\n"
+        "| 1 | half the episodes | **no**: 0.75 [0.68, 0.85] |\n| 2 | x | y 507 |\n\n"
+        "## Next\n\n| # | a | b |\n|---|---|---|\n| 3 | c | d |\n"
+    )
+    assert verdicts(text) == [(5, "**no**: 0.75 [0.68, 0.85]"), (6, "y 507")]
 
 
 def test_walk_without_git_leaves_out_what_gitignore_ignores(repo):
