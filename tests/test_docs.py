@@ -18,7 +18,8 @@ are documents. In every document:
   under sweep/ (`sweep/field/*__ddpg_per_*`), where that many committed run folders (folders with
   a config.json) lie.
 A study's page results/<study>/README.md goes further: every number of its prose (outside code)
-is a number of a generated file of its own folder or of one it links to.
+is a number of a generated file of its own folder or of one it links to; and so is every number
+of each verdict in REPRODUCTION.md's claims table, in the results that verdict links to.
 
 The repository's files come from git, or, in a source archive without .git, from walking the tree
 and leaving out what .gitignore ignores. Run folders (under sweep/<study>/) are data, not
