@@ -31,95 +31,28 @@ import sys
 import numpy as np
 
 from plots import cli, figures
-from plots.estimators import pooled_iqm, pooled_mean
+from plots.estimators import pooled_mean
 from plots.measures import (
     BASELINE,
+    DIAGNOSTICS,
+    END_DIAGNOSTICS,
     FINAL_EVALS,
+    RUN_MAXIMA,
     THRESHOLDS,
     VARIANTS,
-    area_under_curve,
     cell,
     episodes_trained,
     estimate,
-    final_return,
-    first_reach,
     improvement_cell,
-    in_order,
-    mean_drop,
+    iqm_ratio,
+    pools_by_task,
+    records_by_task,
     summarize,
 )
-from plots.run_folders import episodes_finished, pool_by
+from plots.run_folders import episodes_finished
 
 MIN_SEEDS = 5  # default of --min-seeds: the fewest seeds a task of the paper grid gets
 REACHED_AT = (0.25, 0.5, 0.75, 1.0)  # the fractions of the budget of the "reached" table
-# progress.csv columns summarised per run over the second half of training: (column, heading).
-DIAGNOSTICS = [
-    ("replay_age", "replayed age (steps)"),
-    ("replay_abs_td", "replayed \\|TD error\\|"),
-    ("ess", "ESS of the weights"),
-    ("mean_weight", "mean weight"),
-]
-# progress.csv columns read at the end of training: the running maximum priority, the one each
-# new transition enters with (an |TD error|; |TD error| + eps for proportional).
-END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
-# progress.csv columns read as their largest magnitude over the run: (record key, column,
-# heading). Each is an episode's mean over its updates.
-RUN_MAXIMA = [
-    ("largest_q", "q_value", "largest \\|Q\\|"),  # the critic's mean Q on the replayed batches
-    # the critic loss; PER's weights are at most 1, so its loss is at most the unweighted one
-    ("largest_loss", "qf_loss", "largest critic loss"),
-]
-
-
-def second_half_mean(run, column):
-    """Mean of a progress.csv column over the episodes ending in the second half of training,
-    NaN where the run does not log it."""
-    if column not in run.progress:
-        return np.nan
-    values = run.progress[column]
-    keep = (run.progress["global_step"] > run.config["total_timesteps"] / 2) & np.isfinite(values)
-    return float(np.mean(values[keep])) if keep.any() else np.nan
-
-
-def last_logged(run, column):
-    """The value of a progress.csv column at the run's last episode, NaN where the run does not
-    log it (the PER scripts write max_priority on every row)."""
-    return float(run.progress[column][-1]) if column in run.progress else np.nan
-
-
-def largest(run, column):
-    """The largest magnitude of a progress.csv column over the run (one value per episode), NaN
-    where the run logs none."""
-    if column not in run.progress:
-        return np.nan
-    values = np.abs(run.progress[column])
-    return float(np.max(values[np.isfinite(values)])) if np.isfinite(values).any() else np.nan
-
-
-def run_record(run, threshold):
-    """Every per-run number of the tables."""
-    record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
-    record["best"] = float(np.max(run.evals["eval_return_mean"]))
-    if threshold is not None:
-        record["steps"], record["episodes"], record["reached"] = first_reach(run, threshold)
-    for column, _ in DIAGNOSTICS:
-        record[column] = second_half_mean(run, column)
-    for column, _ in END_DIAGNOSTICS:
-        record[column] = last_logged(run, column)
-    for key, column, _ in RUN_MAXIMA:
-        record[key] = largest(run, column)
-    return record
-
-
-def records_by_task(pools):
-    """{env_id: {script: [run_record per seed]}}."""
-    return {
-        env_id: {
-            script: [run_record(run, THRESHOLDS.get(env_id, (None,))[0]) for run in runs]
-            for script, runs in scripts.items()
-        }
-        for env_id, scripts in pools.items()
-    }
 
 
 def task_table(env_id, runs_by_script, records, reps, seed):
@@ -220,11 +153,6 @@ def mean_curve(runs):
     steps, returns = figures.step_curves(runs)
     episodes = np.mean([episodes_finished(run, steps) for run in runs], axis=0)
     return steps, returns.mean(axis=0), episodes
-
-
-def iqm_ratio(per, uniform, axis=0):
-    """IQM of PER's values over IQM of uniform's (one task each: the estimator's task lists)."""
-    return pooled_iqm(per, axis=axis) / pooled_iqm(uniform, axis=axis)
 
 
 def episode_ratio_cell(per_rows, uniform_rows, reps, seed):
@@ -340,7 +268,7 @@ def unprovenanced_warnings(pools):
         return []
     return [
         f"The runs of {', '.join(bare)} carry no provenance (no record of the code they ran: "
-        "they were not made by sweep/sweep.py); they are never pooled with runs that have one"
+        "they were not made by the sweep, python -m sweep); they are never pooled with runs that have one"
     ]
 
 
@@ -572,12 +500,8 @@ def read_pools(folders):
     """The pooled runs, in table order, and the refused runs; both named on stderr, with the
     warnings."""
     runs, refused = cli.usable(folders)
-    pools, left_out = pool_by(runs, lambda run: (run.env_id, run.script))
+    pools, left_out = pools_by_task(runs)
     cli.skip_lines(left_out)
-    by_task = {}
-    for (env_id, script), pooled in pools.items():
-        by_task.setdefault(env_id, {})[script] = pooled
-    pools = in_order(by_task)
     for line in flag_warnings(pools) + unprovenanced_warnings(pools):
         print(f"warning: {line}", file=sys.stderr)
     return pools, refused + left_out

@@ -5,7 +5,7 @@ was first reached), and a cell `IQM [low, high]` with its interval."""
 import numpy as np
 
 from plots.estimators import average_probability_of_improvement, pooled_iqm, stratified_bootstrap_ci
-from plots.run_folders import episodes_finished
+from plots.run_folders import episodes_finished, pool_by
 
 
 VARIANTS = {
@@ -130,3 +130,92 @@ def improvement_cell(per_tasks, uniform_tasks, reps, seed):
         average_probability_of_improvement, per_tasks, uniform_tasks, reps=reps, seed=seed
     )
     return cell(interval, digits=2)
+
+
+# progress.csv columns summarised per run over the second half of training: (column, heading).
+DIAGNOSTICS = [
+    ("replay_age", "replayed age (steps)"),
+    ("replay_abs_td", "replayed \\|TD error\\|"),
+    ("ess", "ESS of the weights"),
+    ("mean_weight", "mean weight"),
+]
+
+
+# progress.csv columns read at the end of training: the running maximum priority, the one each
+# new transition enters with (an |TD error|; |TD error| + eps for proportional).
+END_DIAGNOSTICS = [("max_priority", "max priority at the end")]
+
+
+# progress.csv columns read as their largest magnitude over the run: (record key, column,
+# heading). Each is an episode's mean over its updates.
+RUN_MAXIMA = [
+    ("largest_q", "q_value", "largest \\|Q\\|"),  # the critic's mean Q on the replayed batches
+    # the critic loss; PER's weights are at most 1, so its loss is at most the unweighted one
+    ("largest_loss", "qf_loss", "largest critic loss"),
+]
+
+
+def second_half_mean(run, column):
+    """Mean of a progress.csv column over the episodes ending in the second half of training,
+    NaN where the run does not log it."""
+    if column not in run.progress:
+        return np.nan
+    values = run.progress[column]
+    keep = (run.progress["global_step"] > run.config["total_timesteps"] / 2) & np.isfinite(values)
+    return float(np.mean(values[keep])) if keep.any() else np.nan
+
+
+def last_logged(run, column):
+    """The value of a progress.csv column at the run's last episode, NaN where the run does not
+    log it (the PER scripts write max_priority on every row)."""
+    return float(run.progress[column][-1]) if column in run.progress else np.nan
+
+
+def largest(run, column):
+    """The largest magnitude of a progress.csv column over the run (one value per episode), NaN
+    where the run logs none."""
+    if column not in run.progress:
+        return np.nan
+    values = np.abs(run.progress[column])
+    return float(np.max(values[np.isfinite(values)])) if np.isfinite(values).any() else np.nan
+
+
+def run_record(run, threshold):
+    """Every per-run number of the tables."""
+    record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
+    record["best"] = float(np.max(run.evals["eval_return_mean"]))
+    if threshold is not None:
+        record["steps"], record["episodes"], record["reached"] = first_reach(run, threshold)
+    for column, _ in DIAGNOSTICS:
+        record[column] = second_half_mean(run, column)
+    for column, _ in END_DIAGNOSTICS:
+        record[column] = last_logged(run, column)
+    for key, column, _ in RUN_MAXIMA:
+        record[key] = largest(run, column)
+    return record
+
+
+def records_by_task(pools):
+    """{env_id: {script: [run_record per seed]}}."""
+    return {
+        env_id: {
+            script: [run_record(run, THRESHOLDS.get(env_id, (None,))[0]) for run in runs]
+            for script, runs in scripts.items()
+        }
+        for env_id, scripts in pools.items()
+    }
+
+
+def iqm_ratio(per, uniform, axis=0):
+    """IQM of PER's values over IQM of uniform's (one task each: the estimator's task lists)."""
+    return pooled_iqm(per, axis=axis) / pooled_iqm(uniform, axis=axis)
+
+
+def pools_by_task(runs):
+    """({env_id: {script: runs}} in table order, [(path, reason) for each run left out]): the
+    usable runs pooled per task and script (run_folders.pool_by)."""
+    pools, left_out = pool_by(runs, lambda run: (run.env_id, run.script))
+    by_task = {}
+    for (env_id, script), pooled in pools.items():
+        by_task.setdefault(env_id, {})[script] = pooled
+    return in_order(by_task), left_out

@@ -21,7 +21,7 @@ old behaviour, for the runs that lack it. The runs of one (env_id, script) are p
 their identities agree. When they split into several groups, the group with the most runs is kept
 (on a tie, the one with the newest run), a group with provenance always before one without, and
 the others are refused with the reason. Two runs of one seed in the kept group: the newest is kept.
-Runs without provenance (the scripts run by hand, not by sweep/sweep.py) are used, marked, and
+Runs without provenance (the scripts run by hand, not by the sweep) are used, marked, and
 never pooled with runs that have it. `pool_runs` keeps one group per (env_id, script); `pool_by`
 applies the same rules to groups of another key (plots/sensitivity.py: one per configuration).
 """

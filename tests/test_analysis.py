@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from plots import analyze, per_sampling
+from plots import analyze, measures, per_sampling
 from plots.estimators import (
     average_probability_of_improvement,
     iqm,
@@ -195,7 +195,7 @@ def table_row(markdown, heading, label):
 def test_run_records_are_known_exactly(sweep):
     pools, refused = pool_runs([sweep])
     assert refused == []
-    records = analyze.records_by_task(pools)[ENV]
+    records = measures.records_by_task(pools)[ENV]
     proportional = records["ddpg_per_proportional"][0]
     assert proportional["final"] == pytest.approx(2500 / 3)  # mean of 500, 1000, 1000
     assert proportional["auc"] == 700.0
@@ -274,10 +274,10 @@ def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
 
 def test_largest_skips_empty_cells_and_runs_that_do_not_log_the_column():
     run = types.SimpleNamespace(progress={"q_value": np.array([np.nan, 3.0, -7.0, 5.0])})
-    assert analyze.largest(run, "q_value") == 7.0  # the magnitude: a critic can run away below 0
-    assert np.isnan(analyze.largest(run, "qf_loss"))  # not logged
+    assert measures.largest(run, "q_value") == 7.0  # the magnitude: a critic can run away below 0
+    assert np.isnan(measures.largest(run, "qf_loss"))  # not logged
     run.progress["q_value"] = np.array([np.nan, np.nan])  # logged, but no update yet
-    assert np.isnan(analyze.largest(run, "q_value"))
+    assert np.isnan(measures.largest(run, "q_value"))
 
 
 def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
@@ -396,7 +396,7 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
         "0.50 [0.00, 1.00]",
         "0.75 [0.25, 1.00]",
     ]
-    threshold, curves = analyze.reach_curves(pools, analyze.records_by_task(pools))[ENV]
+    threshold, curves = analyze.reach_curves(pools, measures.records_by_task(pools))[ENV]
     steps, reached = curves["ddpg_uniform"]
     assert threshold == 900
     np.testing.assert_array_equal(steps, [0, 1000, 2000, 3000, 4000, 5000])

@@ -336,7 +336,7 @@ def test_runs_without_provenance_are_analysed_and_marked(tmp_path):
     assert f"wrote {out / 'results.md'}" in result.stdout.splitlines()
     warning = (
         f"The runs of {ENV} uniform, {ENV} PER, rank-based carry no provenance (no record of "
-        "the code they ran: they were not made by sweep/sweep.py); they are never pooled with "
+        "the code they ran: they were not made by the sweep, python -m sweep); they are never pooled with "
         "runs that have one"
     )
     assert result.stderr.splitlines() == [f"warning: {warning}"]
