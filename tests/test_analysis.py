@@ -88,10 +88,10 @@ def test_bootstrap_of_two_values_by_hand():
 
 
 def test_every_table_writes_an_interval_in_one_format():
-    assert analyze.cell((4833.72, 1053.8, 12000.0), digits=1) == "4,833.7 [1,053.8, 12,000.0]"
-    assert analyze.cell((0.5, 0.25, 0.75), digits=2) == "0.50 [0.25, 0.75]"
-    assert analyze.cell((1234.0, np.nan, np.nan)) == "1,234 (no CI: 1 seed)"
-    assert analyze.cell(None) == "n/a"
+    assert measures.cell((4833.72, 1053.8, 12000.0), digits=1) == "4,833.7 [1,053.8, 12,000.0]"
+    assert measures.cell((0.5, 0.25, 0.75), digits=2) == "0.50 [0.25, 0.75]"
+    assert measures.cell((1234.0, np.nan, np.nan)) == "1,234 (no CI: 1 seed)"
+    assert measures.cell(None) == "n/a"
 
 
 def test_bootstrap_is_stratified_over_tasks():
@@ -210,7 +210,7 @@ def test_run_records_are_known_exactly(sweep):
 
 def test_results_table_on_known_runs(sweep):
     pools, refused = pool_runs([sweep])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     heading = f"### {ENV}"
     uniform = table_row(markdown, heading, "uniform")
     assert uniform[1:4] == ["3", "200 [100, 300]", "200 [100, 300]"]
@@ -259,7 +259,7 @@ def test_results_table_on_known_runs(sweep):
 
 def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
     pools, refused = pool_runs([sweep])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     section = markdown.split("## Each run", 1)[1].split("## Thresholds", 1)[0]
     assert sum(line.startswith(f"| {ENV} |") for line in section.splitlines()) == 9
     # final, best, AUC, drop; the first evaluation at 900: step 2000, episode 20; largest |Q|;
@@ -298,7 +298,7 @@ def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
             make_run(root, "ddpg_per_proportional", seed, per, env_id=env_id)
     pools, refused = pool_runs([root])
     heading = "## Probability"
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 3)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0, 3)
     assert "| all tasks |" not in markdown
     row = table_row(markdown, heading, "all 2 tasks with 3+ seeds")
     assert row[1:4] == ["PER, proportional", "7, 7", "0.50 [0.50, 0.50]"]
@@ -307,17 +307,17 @@ def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
     walker = table_row(markdown, "### Walker2d-v5", "uniform")  # the same in the task's table
     assert walker[1:3] == ["1", "100 (no CI: 1 seed)"]
     assert table_row(markdown, "### Walker2d-v5", "PER, proportional")[2] == "1,200 [1,100, 1,300]"
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 1)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0, 1)
     assert table_row(markdown, heading, "all tasks")[2:4] == ["10, 8", "0.67 [0.67, 0.67]"]
     # With only one task left to average (Hopper) there is no row over tasks at all.
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 4)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0, 4)
     assert "| all " not in markdown
 
 
 def test_paper_measures_on_known_runs(sweep):
     make_run(sweep, "ddpg_uniform", 4, [0.0, 250.0, 800.0, 50.0, 0.0])  # mean: 350 at 3000
     pools, refused = pool_runs([sweep])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     heading = "## The paper's measures"
     # Max average return: the mean across seeds (not the IQM), its first maximum, 10 episodes
     # finished per 1000 steps; episodes in the run: 50 of 100 steps. No uniform seed reaches
@@ -342,7 +342,7 @@ def test_episode_ratio_interval_resamples_both_variants(tmp_path):
         make_run(root, "ddpg_per_rank", seed, returns)  # 20 and 10 episodes to 900
         make_run(root, "ddpg_uniform", seed, [0.0] * (2 + seed) + [1000.0] * (3 - seed))
     pools, _ = pool_runs([root])  # uniform: 40 and 50 episodes
-    markdown = analyze.results_markdown(analyze.in_order(pools), [], "cmd", 2000, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), [], "cmd", 2000, 0)
     ratio = table_row(markdown, "## The paper's measures", f"{ENV} | PER, rank-based")[-1]
     # 15 / 45 at the point; a resample's ratio lies between 10 / 50 and 20 / 40.
     assert ratio.startswith("0.33 [") and ratio != "0.33 [0.33, 0.33]"
@@ -376,7 +376,7 @@ def test_episode_ratio_says_what_it_is_where_runs_never_reached_the_threshold(
     reach_runs(root, "ddpg_per_rank", per)
     reach_runs(root, "ddpg_uniform", uniform)
     pools, refused = pool_runs([root])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 500, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 500, 0)
     assert table_row(markdown, "## The paper's measures", f"{ENV} | PER, rank-based")[-1] == ratio
 
 
@@ -384,7 +384,7 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
     root = str(tmp_path)
     reach_runs(root, "ddpg_uniform", [1, 2, 4, None])  # at steps 1000, 2000, 4000, never
     pools, refused = pool_runs([root])
-    pools = analyze.in_order(pools)
+    pools = measures.in_order(pools)
     markdown = analyze.results_markdown(pools, refused, "cmd", 2000, 0)
     # By 1250, 2500, 3750 and 5000 steps: 1, 2, 2 and 3 of the 4 runs; the run that never
     # reached it does not count at the end, though its budget is 5000 steps. The intervals
@@ -406,12 +406,12 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
 def test_the_readme_points_to_the_thresholds_instead_of_copying_them():
     readme = (PLOTS / "README.md").read_text()
     assert "`THRESHOLDS` in `plots/measures.py`" in readme
-    for env_id in analyze.THRESHOLDS:
+    for env_id in measures.THRESHOLDS:
         assert f"| {env_id} |" not in readme
 
 
 def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
-    assert analyze.flag_warnings(analyze.in_order(pool_runs([sweep])[0])) == []
+    assert analyze.flag_warnings(measures.in_order(pool_runs([sweep])[0])) == []
     root = str(tmp_path / "mixed")
     for seed in (1, 2):
         make_run(root, "ddpg_uniform", seed, [1.0] * 5, gamma=0.99)
@@ -419,8 +419,8 @@ def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
     pools, refused = pool_runs([root])
     warning = f"{ENV}: the variants ran with different flags: gamma uniform=0.99, "
     warning += "PER, rank-based=0.9"
-    assert analyze.flag_warnings(analyze.in_order(pools)) == [warning]  # alpha: PER's own
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    assert analyze.flag_warnings(measures.in_order(pools)) == [warning]  # alpha: PER's own
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert f"**Not like for like.** {warning}" in markdown
     result = analyze_command(root, "--out", str(tmp_path / "out"))
     assert result.returncode == 0 and result.stderr.splitlines() == [f"warning: {warning}"]

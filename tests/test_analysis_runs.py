@@ -20,7 +20,7 @@ from test_analysis import (
     write_csv,
 )
 
-from plots import analyze, cli, run_folders
+from plots import analyze, cli, measures, run_folders
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -77,7 +77,7 @@ def test_a_run_with_a_cell_that_is_not_a_finite_number_is_refused(
     assert refusals(root) == {os.path.basename(run): reason}
     # The run is out of the numbers: PER's 3 runs beat uniform's on the AUC in every pair.
     pools, refused = run_folders.pool_runs([root])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert table_row(markdown, "## Probability", ENV)[2:5] == ["3, 3"] + ["1.00 [1.00, 1.00]"] * 2
     assert f"- `{os.path.basename(run)}`: {reason}" in markdown
 
@@ -193,7 +193,7 @@ def test_runs_of_versions_recorded_as_equivalent_are_pooled(tmp_path):
     assert {json.dumps(run.files, sort_keys=True) for run in runs} == {
         json.dumps({"ddpg_per_rank.py": OLD, "sumtree.py": TREE}, sort_keys=True)
     }
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert f"| {ENV} | PER, rank-based | 1, 2, 3 | {NEW[:12]}, {OLD[:12]} |" in markdown
 
 
@@ -311,14 +311,14 @@ def test_pooled_runs_on_other_package_versions_or_cpus_get_one_line(tmp_path):
         edit_config(run, provenance=provenance | machine)
     pools, refused = run_folders.pool_runs([root])
     assert refused == []
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     line = "Pooled runs that ran on different package versions or CPUs: "
     line += f"{ENV} PER, rank-based (torch 2.12.0, 2.13.0)."
     assert markdown.splitlines().count(line) == 1
     legacy = str(tmp_path / "legacy")
     old_runs(legacy)  # the committed runs record neither: nothing to say
     pools, refused = run_folders.pool_runs([legacy])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert "package versions" not in markdown
 
 
