@@ -134,7 +134,7 @@ class Preset:
 
 
 PRESETS = {
-    "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/runs", [
+    "paper": Preset("Hou et al.'s five tasks at the paper's settings", "sweep/runs", [
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),
@@ -143,13 +143,13 @@ PRESETS = {
         (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 11), 25_000,
          ["--eval-every", "1000"]),
     ], analyze=True),
-    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",
+    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings",
                     "sweep/field", [
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
     ]),
     "cause": Preset("the field settings with one change each towards Tianshou's DDPG, on "
-                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps: "
-                    "33 runs", "sweep/cause", [
+                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps",
+                    "sweep/cause", [
         *[(["ddpg_uniform"], LOCOMOTION[1::-1], [seed], 100_000,
            with_flags(FIELD, change) + ["--eval-every", "5000"])
           for seed in range(1, 4) for change in CAUSES],  # seed 1 of every change first
@@ -157,12 +157,12 @@ PRESETS = {
         (["ddpg_uniform"], LOCOMOTION[2:], range(1, 4), 100_000,
          with_flags(FIELD, NO_WARM_UP) + ["--eval-every", "5000"]),
     ]),
-    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
+    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2",
                     "sweep/no_l2", [
         (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000, ["--critic-l2", "0", "--eval-every", "5000"]),
     ]),
     "sensitivity": Preset("one setting at a time from the paper's, on InvertedDoublePendulum-v5 "
-                          "and Hopper-v5: 165 runs", "sweep/sensitivity", [
+                          "and Hopper-v5", "sweep/sensitivity", [
         (SCRIPTS, ["Hopper-v5"], range(1, 6), 100_000, ["--eval-every", "5000"]),
         *[(SCRIPTS, env_ids, range(1, 6), steps, setting + ["--eval-every", every])
           for setting in SENSITIVITY
@@ -170,11 +170,25 @@ PRESETS = {
                                         (["Hopper-v5"], 100_000, "5000")]],
     ]),
     "replication": Preset("rank-based PER against uniform at --critic-lr 1e-4, the sensitivity "
-                          "study's one lead, on new seeds (6-10): 20 runs", "sweep/replication", [
+                          "study's one lead, on new seeds (6-10)", "sweep/replication", [
         (["ddpg_uniform", "ddpg_per_rank"], env_ids, range(6, 11), steps,
          LEAD + ["--eval-every", every])
         for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
                                       (["Hopper-v5"], 100_000, "5000")]
+    ]),
+    # the same runs as --env-ids Hopper-v5 Walker2d-v5 --seeds 6-10 --total-timesteps 300000
+    # -- --eval-every 5000, so either command resumes the other's
+    "ten-seeds": Preset("seeds 6-10 of the paper's grid on Hopper-v5 and Walker2d-v5, to make "
+                        "ten seeds with sweep/runs", "sweep/seeds_6-10", [
+        (SCRIPTS, LOCOMOTION[:2], range(6, 11), 300_000, ["--eval-every", "5000"]),
+    ]),
+    "walker2d-1m": Preset("Walker2d-v5 at the paper's settings for 1,000,000 steps, evaluated "
+                          "every 10,000: uniform and rank-based PER, then proportional",
+                          "sweep/walker2d_1m", [
+        (["ddpg_uniform", "ddpg_per_rank"], LOCOMOTION[1:2], range(1, 6), 1_000_000,
+         ["--eval-every", "10000"]),
+        (["ddpg_per_proportional"], LOCOMOTION[1:2], range(1, 6), 1_000_000,
+         ["--eval-every", "10000"]),
     ]),
 }  # fmt: skip
 
@@ -297,7 +311,8 @@ def parse_args(argv):
     # fmt: off
     add("--preset", choices=PRESETS, metavar="NAME",
         help="a whole grid instead of --env-ids, --seeds, --total-timesteps and the flags after "
-             "--: " + "; ".join(f"{name}: {preset.help}" for name, preset in PRESETS.items()))
+             "--: " + "; ".join(f"{name}: {preset.help}: {len(preset_runs(name))} runs"
+                                for name, preset in PRESETS.items()))
     add("--scripts", nargs="+", choices=SCRIPTS, metavar="SCRIPT",
         help="of ddpg_uniform, ddpg_per_proportional, ddpg_per_rank (default: all three; with "
              "--preset, the preset's runs of these scripts)")

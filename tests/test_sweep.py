@@ -520,7 +520,7 @@ def test_flags_each_script_takes_pass(tmp_path):
 
 def test_presets():
     sizes = {"paper": 105, "quick": 20, "field": 45, "cause": 33, "no-l2": 15, "sensitivity": 165,
-             "replication": 20}
+             "replication": 20, "ten-seeds": 30, "walker2d-1m": 15}
     assert {name: len(sweep.preset_runs(name)) for name in sweep.PRESETS} == sizes
     for name in sweep.PRESETS:
         runs = sweep.preset_runs(name)
@@ -786,6 +786,27 @@ def test_a_failed_commit_keeps_the_run_and_is_reported_apart(sweeps, tmp_path):
     assert "1 runs finished, 0 failed\n" in proc.stdout and "FAILED" not in proc.stderr
     assert f"  not committed (the run is kept): {folder}: git " in proc.stdout
     assert f"finished {folder.name}; not committed: git " in proc.stderr
+
+
+def test_the_ten_seeds_preset_is_the_command_line_of_its_sweep(tmp_path):
+    """The preset's runs are those of the command that started the sweep into sweep/seeds_6-10,
+    key for key and in the same order, so either resumes what the other began."""
+    _, by_hand = sweep.parse_args(["--env-ids", "Hopper-v5", "Walker2d-v5", "--seeds", "6-10",
+                                   "--total-timesteps", "300000", "--out", str(tmp_path),
+                                   "--workers", "1", "--commit", "--", "--eval-every", "5000"])
+    args, preset = sweep.parse_args(["--preset", "ten-seeds"])
+    assert [run.key for run in preset] == [run.key for run in by_hand]
+    assert len(preset) == 30 and args.out == REPO / "sweep" / "seeds_6-10"
+
+
+def test_the_walker2d_1m_preset_runs_uniform_and_rank_based_first():
+    runs = sweep.preset_runs("walker2d-1m")
+    assert [run.script for run in runs] == ["ddpg_uniform", "ddpg_per_rank"] * 5 + [
+        "ddpg_per_proportional"] * 5  # fmt: skip
+    assert [run.seed for run in runs] == [1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 1, 2, 3, 4, 5]
+    assert {(run.env_id, run.total_timesteps, run.extra) for run in runs} == {
+        ("Walker2d-v5", 1_000_000, ("--eval-every", "10000"))}  # fmt: skip
+    assert sweep.PRESETS["walker2d-1m"].out == "sweep/walker2d_1m"
 
 
 def test_the_quick_preset_ends_with_its_analysis(monkeypatch, tmp_path, capsys):
