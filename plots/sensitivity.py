@@ -79,7 +79,7 @@ from analyze import (  # noqa: E402
     first_reach,
     improvement_cell,
 )
-from estimators import bootstrap_replicates, iqm, pooled_iqm  # noqa: E402
+from estimators import iqm, pooled_iqm  # noqa: E402
 from run_folders import (  # noqa: E402
     EQUIVALENCES,
     POOL_IGNORES,
@@ -357,17 +357,34 @@ def pairs_for(tasks, per, metric, reps, seed):
     return pairs, left
 
 
-def moved(level, scale, script, task, setting):
-    """|Δ_script(setting)|: the change of the IQM from the default point over the task's scale."""
-    shift = level(task, script, setting) - level(task, script, DEFAULT)
-    return np.abs(shift / scale(task))
+def shift(level, scale, script, task, setting):
+    """Δ_script(setting): the change of the IQM from the default point over the task's scale."""
+    change_ = level(task, script, setting) - level(task, script, DEFAULT)
+    return change_ / np.abs(scale(task))
+
+
+def pair_changes(level, scale, pairs, per):
+    """Per pair, rows (|Δ_uniform|, |Δ_PER|, uniform's drop, PER's drop): a drop is the fall
+    below the default, max(0, -Δ), zero for a gain."""
+    rows = []
+    for task, setting in pairs:
+        uniform, prioritized = (shift(level, scale, v, task, setting) for v in (BASELINE, per))
+        rows.append([np.abs(uniform), np.abs(prioritized), np.maximum(0, -uniform)])
+        rows[-1].append(np.maximum(0, -prioritized))
+    return np.array(rows)
 
 
 def d_parts(level, scale, pairs, per):
-    """(D, S_uniform, S_per) from the cells' IQMs (`level`) and the tasks' scales."""
-    uniform = np.mean([moved(level, scale, BASELINE, t, s) for t, s in pairs], axis=0)
-    prioritized = np.mean([moved(level, scale, per, t, s) for t, s in pairs], axis=0)
-    return uniform - prioritized, uniform, prioritized
+    """(D, S_uniform, S_per, harm-only D, H_uniform, H_per) from the cells' IQMs (`level`) and
+    the tasks' scales, then D and the harm-only D with each pair left out in turn."""
+    changes = pair_changes(level, scale, pairs, per)
+    moved, harm = changes[:, 0] - changes[:, 1], changes[:, 2] - changes[:, 3]
+    found = [moved.mean(axis=0), *changes[:, :2].mean(axis=0)]
+    found += [harm.mean(axis=0), *changes[:, 2:].mean(axis=0)]
+    if len(pairs) > 1:  # the mean of the other pairs: (sum - this pair) / (n - 1)
+        for parts in (moved, harm):
+            found += list((parts.sum(axis=0) - parts) / (len(pairs) - 1))
+    return found
 
 
 def cell_functions(keys, cells, axis):
@@ -386,34 +403,52 @@ def cell_functions(keys, cells, axis):
 
 
 def d_cells(tasks, pairs, per, metric):
-    """(keys, scores): the cells D reads, (task, script, setting), every default point of each
-    task of `pairs` among them (the scale), and their per-run scores."""
+    """(keys, scores, seeds): the cells D reads, (task, script, setting), every default point of
+    each task of `pairs` among them (the scale), their per-run scores and seeds, by seed."""
     keys = []
     for task in dict.fromkeys(task for task, _ in pairs):
         keys += [(task, script, DEFAULT) for script in tasks[task]]
     keys += [(task, script, setting) for task, setting in pairs for script in (BASELINE, per)]
-    return keys, [scores(tasks[t][s][p].runs, metric) for t, s, p in keys]
+    runs = [sorted(tasks[t][s][p].runs, key=lambda run: run.seed) for t, s, p in keys]
+    return keys, [scores(r, metric) for r in runs], [tuple(run.seed for run in r) for r in runs]
+
+
+def seed_resamples(keys, values, seeds, reps, seed):
+    """Each cell's scores in `reps` resamples of the seeds, (reps, runs): the seeds are drawn
+    once per task for all its cells that ran the same seeds, so the runs of one seed move
+    together (they share the seed's environment and initial weights); cells of other seeds
+    draw on their own."""
+    rng = np.random.default_rng(seed)
+    draws = {}
+    for (task, _, _), ran in zip(keys, seeds):
+        if (task, ran) not in draws:
+            draws[task, ran] = rng.integers(len(ran), size=(reps, len(ran)))
+    return [cell[draws[key[0], ran]] for key, cell, ran in zip(keys, values, seeds)]
+
+
+D_PARTS = ["d", "s_uniform", "s_per", "harm", "h_uniform", "h_per"]
 
 
 def d_estimate(tasks, pairs, per, metric, reps, seed):
-    """D and the sensitivities S with their 95% CIs ({"d", "s_uniform", "s_per"}: (point, low,
-    high)), P(PER changes less than uniform) ("p"), the number of pairs in which PER moved less
-    at the point estimate ("fewer") and each task's scale ("scale")."""
-    keys, values = d_cells(tasks, pairs, per, metric)
-
-    def statistic(*cells, axis=0):  # every cell a sample of one stratum
-        level, scale = cell_functions(keys, [cell[0] for cell in cells], axis)
-        return np.stack(d_parts(level, scale, pairs, per), axis=-1)
-
-    samples = [[cell] for cell in values]
-    replicates = bootstrap_replicates(statistic, *samples, reps=reps, seed=seed)
+    """D, the sensitivities S, the harm-only D and its H with their 95% CIs ({"d", "s_uniform",
+    "s_per", "harm", "h_uniform", "h_per"}: (point, low, high)), D and the harm-only D with each
+    pair left out ("d_without", "harm_without": {pair: (point, low, high)}, with 2+ pairs),
+    P(PER changes less than uniform) ("p") and loses less ("p_harm"), the number of pairs in
+    which PER moved less at the point estimate ("fewer") and each task's scale ("scale")."""
+    keys, values, seeds = d_cells(tasks, pairs, per, metric)
+    resampled = seed_resamples(keys, values, seeds, reps, seed)
+    replicates = np.stack(d_parts(*cell_functions(keys, resampled, 1), pairs, per), axis=-1)
     low, high = np.percentile(replicates, [2.5, 97.5], axis=0)
     level, scale = cell_functions(keys, values, 0)
     point = d_parts(level, scale, pairs, per)
-    names = ["d", "s_uniform", "s_per"]
-    result = {name: (float(point[i]), low[i], high[i]) for i, name in enumerate(names)}
-    d = replicates[:, 0]
-    result["p"] = float(np.mean(d > 0) + 0.5 * np.mean(d == 0))  # a tie counts one half
+    found = [(float(point[i]), low[i], high[i]) for i in range(len(point))]
+    result = dict(zip(D_PARTS, found))
+    left = found[len(D_PARTS) :]
+    result["d_without"] = dict(zip(pairs, left[: len(left) // 2]))
+    result["harm_without"] = dict(zip(pairs, left[len(left) // 2 :]))
+    for name, column in (("p", 0), ("p_harm", 3)):
+        d = replicates[:, column]
+        result[name] = float(np.mean(d > 0) + 0.5 * np.mean(d == 0))  # a tie counts one half
     result["fewer"] = sum(d_parts(level, scale, [pair], per)[0] > 0 for pair in pairs)
     result["scale"] = {task: float(scale(task)) for task, _ in pairs}
     return result
@@ -460,10 +495,42 @@ def d_row(name, result, pairs, per):
     return "| " + " | ".join(cells) + " |"
 
 
+HARM_COLUMNS = [
+    "PER variant",
+    "task",
+    "settings",
+    "H uniform [95% CI]",
+    "H PER [95% CI]",
+    "harm-only D [95% CI]",
+    "P(PER loses less)",
+]
+
+
+def harm_row(name, result, pairs, per):
+    """One row of a harm-only table."""
+    cells = [label(per), name, str(len(pairs))]
+    cells += [cell(result[key], 3) for key in ("h_uniform", "h_per", "harm")]
+    return "| " + " | ".join(cells + [f"{result['p_harm']:.3f}"]) + " |"
+
+
+def without_rows(result, per):
+    """The leave-one-out rows of one PER variant: D and the harm-only D without each pair."""
+    return [
+        f"| {label(per)} | {task_name(task)}, `{setting}` | {cell(d, 3)} "
+        f"| {cell(result['harm_without'][task, setting], 3)} |"
+        for (task, setting), d in result["d_without"].items()
+    ]
+
+
 def d_table(tasks, metric, reps, seed):
-    """(the D table of one metric, {PER variant: D over all tasks, or None without pairs}, lines
-    on the settings left out of D)."""
+    """(the D, harm-only and leave-one-out tables of one metric, {PER variant: the d_estimate
+    over all tasks, or None without pairs}, lines on the settings left out of D)."""
     lines = ["| " + " | ".join(D_COLUMNS) + " |", "|---|---" + "|---:" * 7 + "|"]
+    harm = ["| " + " | ".join(HARM_COLUMNS) + " |", "|---|---" + "|---:" * 5 + "|"]
+    without = [
+        "| PER variant | pair left out | D without it [95% CI] | harm-only D without it [95% CI] |",
+        "|---|---|---:|---:|",
+    ]
     overall, left_out = {}, []
     for per in PER_VARIANTS:
         pairs, left = pairs_for(tasks, per, metric, reps, seed)
@@ -476,25 +543,61 @@ def d_table(tasks, metric, reps, seed):
         if len(by_task) > 1:
             rows.append(("all tasks", pairs))
             results.append(d_estimate(tasks, pairs, per, metric, reps, seed))
-        overall[per] = results[-1]["d"] if results else None
+        overall[per] = results[-1] if results else None
         lines += [d_row(name, result, some, per) for (name, some), result in zip(rows, results)]
+        harm += [harm_row(name, result, some, per) for (name, some), result in zip(rows, results)]
+        without += without_rows(results[-1], per) if results else []
     if len(lines) == 2:
-        lines = [
-            "No setting has runs of both uniform and a PER variant beside their default points."
-        ]
-    return "\n".join(lines), overall, left_out
+        text = "No setting has runs of both uniform and a PER variant beside their default points."
+        return text, overall, left_out
+    text = "\n".join(lines) + "\n\nCounting only the drops below the default:\n\n" + "\n".join(harm)
+    if len(without) > 2:
+        text += "\n\nWith each pair left out in turn, over all the other pairs:\n\n"
+        text += "\n".join(without)
+    return text, overall, left_out
+
+
+def without_range(result):
+    """'from a to b, every interval holding 0' (or how many do not) over the leave-one-out D."""
+    found = list(result["d_without"].values())
+    if not found:
+        return ""
+    points = [d[0] for d in found]
+    clear = sum(verdict(*d[1:]) != "not shown" for d in found)
+    holding = "every interval holding 0" if not clear else f"{clear} intervals clear of 0"
+    return f"; with one pair left out D is {min(points):.3f} to {max(points):.3f}, {holding}"
 
 
 def verdict_lines(overall_by_metric):
-    """One line per PER variant: the verdict on each metric."""
+    """One line per PER variant: the verdict on each metric, from D and from the harm-only D."""
     lines = []
     for per in PER_VARIANTS:
         parts = []
         for (_, name, _), overall in zip(METRICS, overall_by_metric):
-            d = overall[per]
-            found = "not shown (no setting to compare)" if d is None else f"**{verdict(*d[1:])}**"
-            parts.append(f"{name} {found}" + (f", D = {cell(d, 3)}" if d is not None else ""))
+            result = overall[per]
+            if result is None:
+                parts.append(f"{name} not shown (no setting to compare)")
+                continue
+            d, harm = result["d"], result["harm"]
+            parts.append(
+                f"{name} **{verdict(*d[1:])}**, D = {cell(d, 3)}, harm-only D = {cell(harm, 3)} "
+                f"(**{verdict(*harm[1:])}**){without_range(result)}"
+            )
         lines.append(f"- {label(per)}: " + "; ".join(parts) + ".")
+    return "\n".join(lines)
+
+
+def caption(overall_by_metric):
+    """The figure's caption: D and the harm-only D of each PER variant on the final return."""
+    lines = []
+    for per in PER_VARIANTS:
+        result = overall_by_metric[0][per]
+        if result is not None:
+            d, harm = result["d"], result["harm"]
+            lines.append(
+                f"{label(per)}: D = {cell(d, 3)} ({verdict(*d[1:])}), harm-only D = "
+                f"{cell(harm, 3)} ({verdict(*harm[1:])}){without_range(result)}"
+            )
     return "\n".join(lines)
 
 
@@ -588,15 +691,20 @@ def runs_section(study, not_used):
     return "\n".join(lines)
 
 
-def markdown(study, command, reps, seed, not_used=""):
-    """The whole of sensitivity.md."""
+def d_tables(study, reps, seed):
+    """d_table of each metric, in METRICS' order."""
+    return [d_table(study.tasks, metric, reps, seed) for metric, _, _ in METRICS]
+
+
+def markdown(study, command, reps, seed, not_used="", tables=None):
+    """The whole of sensitivity.md (`tables`: d_tables, computed here if not given)."""
     missing = defaultdict(lambda: defaultdict(list))
     for task, script, setting, _, why in study.left_out:
         if setting is not None:  # a setting without its default point
             missing[task][script].append(setting)
     tasks = sorted(set(study.tasks) | set(missing))
     sections = [task_section(t, study.tasks.get(t, {}), missing[t], reps, seed) for t in tasks]
-    tables = [d_table(study.tasks, metric, reps, seed) for metric, _, _ in METRICS]
+    tables = tables or d_tables(study, reps, seed)
     d_parts_md = []
     for (_, name, _), (table, _, left_out) in zip(METRICS, tables):
         d_parts_md += [f"### {name[0].upper()}{name[1:]}", table]
@@ -628,16 +736,24 @@ def markdown(study, command, reps, seed, not_used=""):
             "|Δ_PER(s)|, so D > 0 when the PER variant's returns move less than uniform's. A "
             f"pair enters when both variants have the setting and the default point with "
             f"{MIN_PAIR_SEEDS}+ seeds each, and the task's scale is clearly above 0 (its 95% CI "
-            "above 0; near 0 it would inflate every change). Brackets: 95% bootstrap CI, the "
-            "seeds of every (task, variant, setting) cell resampled on their own and the scale "
-            "recomputed in each resample. P(PER changes less): the fraction of those resamples "
-            "in which D > 0 (D = 0 counts one half), a bootstrap probability, not a p-value. PER "
-            "changes less in: the pairs with |Δ_PER| < |Δ_uniform| at the point estimate.",
+            "above 0; near 0 it would inflate every change). D counts a gain as much as a "
+            "loss; the harm-only D counts only the drops below the default: H_v, the mean over "
+            "the settings of max(0, -Δ_v(s)) (zero for a gain), and harm-only D = H_uniform - "
+            "H_PER, > 0 when the PER variant loses less than uniform when a setting moves. With "
+            "one pair left out: D (and the harm-only D) over all the other pairs, one row per "
+            "pair, which shows how much of D one pair makes. Brackets: 95% bootstrap CI; in each "
+            "resample the seeds of a task are drawn once for all its cells that ran the same "
+            "seeds, so the runs of one seed move together (they share the seed's environments "
+            "and initial weights; cells that ran other seeds draw on their own), and the scale "
+            "is recomputed. P(PER changes less), P(PER loses less): the fraction of those "
+            "resamples in which D > 0, the harm-only D > 0 (0 counts one half), a bootstrap "
+            "probability, not a p-value. PER changes less in: the pairs with |Δ_PER| < "
+            "|Δ_uniform| at the point estimate.",
             *d_parts_md,
             "## Claim 6: PER makes DDPG less sensitive to its hyperparameters",
             "The rule, per PER variant and metric, on D over all tasks: **supported** when D's "
             "95% CI lies above 0 (its low end > 0), **contradicted** when it lies below 0 (its "
-            "high end < 0), **not shown** otherwise.",
+            "high end < 0), **not shown** otherwise; the same rule on the harm-only D.",
             verdict_lines([overall for _, overall, _ in tables]),
             "## Runs",
             runs_section(study, not_used),
@@ -648,12 +764,13 @@ def markdown(study, command, reps, seed, not_used=""):
 # ---------------------------------------------------------------- sensitivity.png
 
 
-def figure(study, path, reps, seed):
+def figure(study, path, reps, seed, note=""):
     """Per task a row: the final return of each variant at the defaults and at each setting,
-    side by side (IQM, bars: 95% bootstrap CI), each variant's default level dotted."""
+    side by side (IQM, bars: 95% bootstrap CI), each variant's default level dotted; `note`
+    (caption: D over all tasks) under the title."""
     tasks = study.tasks
     width = max(len(setting_order(by_script)) for by_script in tasks.values())
-    size = (max(7, 1.8 * width), 3.4 * len(tasks) + 0.6)
+    size = (max(7, 1.8 * width), 3.4 * len(tasks) + 0.6 + 0.2 * len(note.splitlines()))
     fig, axes = plt.subplots(len(tasks), 1, figsize=size, layout="constrained")
     for ax, (task, by_script) in zip(np.atleast_1d(axes), tasks.items()):
         settings = setting_order(by_script)
@@ -674,6 +791,8 @@ def figure(study, path, reps, seed):
     fig.suptitle(
         "Final return at the defaults and with one setting changed\n"
         "IQM across seeds, bars: 95% bootstrap CI; dotted: each variant's default"
+        + (f"\nFinal return over all tasks, {note}" if note else ""),
+        fontsize=9 if note else None,
     )
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -775,13 +894,14 @@ def main(argv=None):
         print(f"warning: other code than the default point: {line}", file=sys.stderr)
     os.makedirs(args.out, exist_ok=True)
     command = shlex.join(["python", "plots/sensitivity.py", *argv])
+    tables = d_tables(study, args.reps, args.seed)
     table = os.path.join(args.out, "sensitivity.md")
     with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(markdown(study, command, args.reps, args.seed, not_used) + "\n")
+        f.write(markdown(study, command, args.reps, args.seed, not_used, tables) + "\n")
     os.replace(table + ".part", table)
     print(f"wrote {table}")
     path = os.path.join(args.out, "sensitivity.png")
-    figure(study, path, args.reps, args.seed)
+    figure(study, path, args.reps, args.seed, caption([overall for _, overall, _ in tables]))
     print(f"wrote {path}")
 
 

@@ -247,11 +247,108 @@ def test_d_over_all_tasks_averages_the_pairs_each_in_its_own_tasks_units(study_r
 
 
 def test_d_where_per_changes_as_uniform_does(study_runs):
+    # Rank-based is uniform's copy, seed for seed. The runs of one seed move together in the
+    # resamples, so the copy moves as uniform does in every one: D is 0 in each.
     result, _ = d_result(study_runs, RANK)
-    assert result["d"][0] == 0.0 and result["fewer"] == 0
-    assert result["d"][1] < 0 < result["d"][2]  # the two copies are resampled independently
-    assert 0.3 < result["p"] < 0.7
+    assert result["d"] == (0.0, 0.0, 0.0) and result["harm"] == (0.0, 0.0, 0.0)
+    assert result["fewer"] == 0 and result["p"] == 0.5 == result["p_harm"]
     assert sensitivity.verdict(*result["d"][1:]) == "not shown"
+
+
+def test_cells_that_ran_other_seeds_are_resampled_on_their_own(tmp_path):
+    # As above, but rank-based's setting lacks seed 3: its two runs draw apart from uniform's
+    # three, so D moves in the resamples.
+    root = tmp_path / "runs"
+    cells = {key: values for key, values in IDP_CELLS.items() if key[0] != PROPORTIONAL}
+    cells[RANK, NO_L2] = [40, 50]
+    write_cells(root, cells)
+    result, _ = d_result([str(root)], RANK)
+    assert result["d"][1] < result["d"][2]
+
+
+# InvertedDoublePendulum-v5, every run of a cell alike, every default at 100 (the scale): with
+# tau 0.001 uniform gains 100 and proportional drops 10; without L2 uniform drops 50 and
+# proportional 20. Per pair, |Δ_uniform| - |Δ_PER| is 0.9 and 0.3, the drops' difference
+# 0 - 0.1 and 0.5 - 0.2.
+GAIN_CELLS = {
+    (UNIFORM, ()): [100, 100],
+    (UNIFORM, LOW_TAU): [200, 200],
+    (UNIFORM, NO_L2): [50, 50],
+    (PROPORTIONAL, ()): [100, 100],
+    (PROPORTIONAL, LOW_TAU): [90, 90],
+    (PROPORTIONAL, NO_L2): [80, 80],
+}
+TAU = "`--tau 0.001`"
+
+
+def test_the_harm_only_d_counts_a_gain_as_nothing(tmp_path):
+    root = tmp_path / "runs"
+    write_cells(root, GAIN_CELLS)
+    result, pairs = d_result([str(root)], PROPORTIONAL)
+    assert result["d"] == pytest.approx((0.6, 0.6, 0.6))  # (0.9 + 0.3) / 2
+    assert result["h_uniform"] == pytest.approx((0.25, 0.25, 0.25))  # (0 + 0.5) / 2
+    assert result["h_per"] == pytest.approx((0.15, 0.15, 0.15))  # (0.1 + 0.2) / 2
+    assert result["harm"] == pytest.approx((0.1, 0.1, 0.1))
+    assert result["p"] == 1.0 == result["p_harm"]
+    # each pair left out in turn: the other pair's numbers
+    tau, l2 = pairs
+    assert result["d_without"][tau] == pytest.approx((0.3, 0.3, 0.3))
+    assert result["d_without"][l2] == pytest.approx((0.9, 0.9, 0.9))
+    assert result["harm_without"][tau] == pytest.approx((0.3, 0.3, 0.3))
+    assert result["harm_without"][l2] == pytest.approx((-0.1, -0.1, -0.1))
+
+
+def test_a_gain_of_per_counts_as_nothing_in_its_drops(tmp_path):
+    # With batch 64 uniform drops 10 and proportional gains 30: D = 0.1 - 0.3, the drops' 0.1 - 0.
+    root = tmp_path / "runs"
+    cells = {key: v for key, v in GAIN_CELLS.items() if not key[1]}
+    cells |= {
+        (UNIFORM, (("batch_size", 64),)): [90, 90],
+        (PROPORTIONAL, (("batch_size", 64),)): [130, 130],
+    }
+    write_cells(root, cells)
+    result, _ = d_result([str(root)], PROPORTIONAL)
+    assert result["d"] == pytest.approx((-0.2, -0.2, -0.2))
+    assert result["h_per"] == (0.0, 0.0, 0.0) and result["harm"] == pytest.approx((0.1, 0.1, 0.1))
+
+
+def test_one_pair_alone_has_no_leave_one_out(tmp_path):
+    root = tmp_path / "runs"
+    write_cells(root, {key: v for key, v in GAIN_CELLS.items() if key[1] != NO_L2})
+    result, _ = d_result([str(root)], PROPORTIONAL)
+    assert result["harm"] == pytest.approx((-0.1, -0.1, -0.1)) and result["p_harm"] == 0.0
+    assert result["d_without"] == {} == result["harm_without"]
+
+
+def test_the_markdown_and_the_caption_show_the_harm_only_d_and_the_pairs_left_out(tmp_path, capsys):
+    root = tmp_path / "runs"
+    write_cells(root, GAIN_CELLS)
+    markdown, _ = run_main([root], tmp_path / "out", capsys=capsys)
+    final = markdown.split("### Final return", 1)[1].split("### AUC")[0]
+    harm = final.split("Counting only the drops below the default:", 1)[1]
+    row = table_row(harm, "| PER variant | task | settings | H uniform", "PER, proportional")
+    assert row[2:] == ["2", "0.250 [0.250, 0.250]", "0.150 [0.150, 0.150]",
+                       "0.100 [0.100, 0.100]", "1.000"]  # fmt: skip
+    left = final.split("With each pair left out in turn", 1)[1]
+    assert [line for line in left.splitlines() if line.startswith("| PER, proportional |")] == [
+        f"| PER, proportional | {IDP}, 5,000 steps, {TAU} | 0.300 [0.300, 0.300] "
+        "| 0.300 [0.300, 0.300] |",
+        f"| PER, proportional | {IDP}, 5,000 steps, {L2} | 0.900 [0.900, 0.900] "
+        "| -0.100 [-0.100, -0.100] |",
+    ]
+    verdicts = markdown.split("## Claim 6", 1)[1]
+    assert (
+        "- PER, proportional: final return **supported**, D = 0.600 [0.600, 0.600], harm-only "
+        "D = 0.100 [0.100, 0.100] (**supported**); with one pair left out D is 0.300 to 0.900, "
+        "2 intervals clear of 0;" in verdicts
+    )
+    study = study_of([str(root)])
+    note = sensitivity.caption([o for _, o, _ in sensitivity.d_tables(study, 300, 0)])
+    assert note.splitlines()[0] == (
+        "PER, proportional: D = 0.600 [0.600, 0.600] (supported), harm-only D = 0.100 "
+        "[0.100, 0.100] (supported); with one pair left out D is 0.300 to 0.900, 2 intervals "
+        "clear of 0"
+    )
 
 
 def test_the_scale_is_recomputed_in_every_resample(tmp_path):

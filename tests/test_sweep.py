@@ -793,7 +793,7 @@ def test_the_ten_seeds_preset_is_the_command_line_of_its_sweep(tmp_path):
     key for key and in the same order, so either resumes what the other began."""
     _, by_hand = sweep.parse_args(["--env-ids", "Hopper-v5", "Walker2d-v5", "--seeds", "6-10",
                                    "--total-timesteps", "300000", "--out", str(tmp_path),
-                                   "--workers", "1", "--commit", "--", "--eval-every", "5000"])
+                                   "--workers", "1", "--commit", "--", "--eval-every", "5000"])  # fmt: skip
     args, preset = sweep.parse_args(["--preset", "ten-seeds"])
     assert [run.key for run in preset] == [run.key for run in by_hand]
     assert len(preset) == 30 and args.out == REPO / "sweep" / "seeds_6-10"
