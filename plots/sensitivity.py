@@ -10,10 +10,11 @@ into --out:
   the final return and the AUC (analyze.py's definitions) as the IQM across seeds with its 95%
   stratified bootstrap CI, the change from the variant's default point with its CI, the fraction
   of runs that reached the task's threshold (analyze.THRESHOLDS), and P(PER > uniform) per
-  setting; then D, how much less a PER variant changes than uniform, per task and over all tasks,
-  and the verdict on the paper's claim; then which runs were used and which were left out;
+  setting; then D, how much less a PER variant changes than uniform, and the harm-only D, how
+  much less it loses, per task and over all tasks, both with each pair left out in turn, and
+  the verdict on the paper's claim; then which runs were used and which were left out;
 - sensitivity.png: per task, the final return of the three variants at the defaults and at each
-  setting (IQM, bars: 95% bootstrap CI).
+  setting (IQM, bars: 95% bootstrap CI), D and the harm-only D over all tasks in the caption.
 
 Configurations. Runs are grouped by (env_id, script, total_timesteps, flags): the flags are
 run_folders' (Run.flags after identify, so equivalent versions count as one) less eval_every and
@@ -33,17 +34,26 @@ The statistics. For variant v, task t and setting s, with IQM_v(s) the IQM of v'
     S_v      = mean over the settings of |Δ_v(s)|                (v's sensitivity)
     D        = mean over the (task, setting) pairs of |Δ_uniform(s)| - |Δ_PER(s)|
 
-D > 0: the PER variant's returns move less than uniform's. A pair enters D when both variants
+    H_v      = mean over the settings of max(0, -Δ_v(s))        (v's drops: a gain counts 0)
+    harm-only D = H_uniform - H_PER
+
+D > 0: the PER variant's returns move less than uniform's; harm-only D > 0: it loses less when a
+setting moves, the robustness the paper means (D counts a gain as a change). Both are also given
+with each (task, setting) pair left out in turn, to show how much of them one pair makes. A pair
+enters D when both variants
 have at least 2 seeds at the setting and at the default (one seed has no spread to resample), and
 when its task's scale is clearly above 0, its 95% CI above 0: a level near 0 would inflate every
 change, and one below 0 is no unit (HalfCheetah-v5 at the defaults, where most runs fail, has an
-IQM of -280). The interval of D (and of S_v) is the 95% percentile bootstrap in which the seeds
-of every (task, variant, setting) cell are resampled on their own, the scale recomputed in every
+IQM of -280). The interval of D (and of S_v, H_v, the harm-only D and the leave-one-out D) is
+the 95% percentile bootstrap in which the seeds of a task are drawn once for all its cells that
+ran the same seeds, so that the runs of one seed (one environment seed, one initial network)
+move together; cells that ran other seeds draw on their own; the scale is recomputed in every
 replicate. P(PER changes less than uniform) is the fraction of those replicates in which D > 0,
-a replicate with D = 0 counting one half: a bootstrap probability, not a p-value. The verdict on
-the claim, per PER variant and metric, over all tasks: "supported" when D's interval lies above
-0 (its low end > 0), "contradicted" when it lies below 0 (its high end < 0), "not shown"
-otherwise. Each is computed for the final return and for the AUC.
+P(PER loses less) the same of the harm-only D, a replicate at 0 counting one half: bootstrap
+probabilities, not p-values. The verdict on the claim, per PER variant and metric, over all
+tasks: "supported" when D's interval lies above 0 (its low end > 0), "contradicted" when it
+lies below 0 (its high end < 0), "not shown" otherwise; the same rule gives the harm-only
+verdict. Each is computed for the final return and for the AUC.
 
 Runs are read by run_folders (its refusals are named on stderr); --seeds and --env-ids keep
 only some. Bad input prints one line on stderr, exits with code 2 and writes nothing.
