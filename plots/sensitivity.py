@@ -67,6 +67,7 @@ import os
 import re
 import shlex
 import sys
+import textwrap
 from collections import defaultdict
 from functools import cache
 
@@ -780,7 +781,9 @@ def figure(study, path, reps, seed, note=""):
     (caption: D over all tasks) under the title."""
     tasks = study.tasks
     width = max(len(setting_order(by_script)) for by_script in tasks.values())
-    size = (max(7, 1.8 * width), 3.4 * len(tasks) + 0.6 + 0.2 * len(note.splitlines()))
+    size = (max(7, 1.8 * width), 3.4 * len(tasks) + 0.6)
+    wrapped = [part for line in note.splitlines() for part in textwrap.wrap(line, 12 * size[0])]
+    size = (size[0], size[1] + 0.2 * len(wrapped))
     fig, axes = plt.subplots(len(tasks), 1, figsize=size, layout="constrained")
     for ax, (task, by_script) in zip(np.atleast_1d(axes), tasks.items()):
         settings = setting_order(by_script)
@@ -801,7 +804,7 @@ def figure(study, path, reps, seed, note=""):
     fig.suptitle(
         "Final return at the defaults and with one setting changed\n"
         "IQM across seeds, bars: 95% bootstrap CI; dotted: each variant's default"
-        + (f"\nFinal return over all tasks, {note}" if note else ""),
+        + "".join(f"\n{line}" for line in ["Final return over all tasks:"] * bool(note) + wrapped),
         fontsize=9 if note else None,
     )
     fig.savefig(path, dpi=110)
