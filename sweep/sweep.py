@@ -123,6 +123,11 @@ SENSITIVITY = [
 # The one setting where rank-based PER beat uniform on both tasks of the sensitivity study, on
 # seeds 1-5: the replication preset tests it on seeds that played no part in finding it.
 LEAD = SENSITIVITY[1]
+# The quick preset's grid: on the committed runs, rank-based PER's episodes to the threshold over
+# uniform's has its interval below 1 in at least 95% of draws of 10 seeds (plots/preset_power/),
+# and every one of them reached the threshold in under half this budget (plots/results.md).
+QUICK = (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[:1], range(1, 11), 25_000,
+         ["--eval-every", "1000"])  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -131,6 +136,7 @@ class Preset:
     out: str  # the default --out, relative to the repository
     groups: list  # (scripts, env ids, seeds, total steps, pass-through flags), run in this order
     analyze: bool = False  # analyse the runs when all are done (plots/analyze.py)
+    result: tuple = ()  # (section of results.md, start of the rows) printed after the analysis
 
 
 PRESETS = {
@@ -138,11 +144,11 @@ PRESETS = {
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),
-    "quick": Preset("uniform against rank-based PER on InvertedDoublePendulum-v5, 10 seeds of "
-                    "25,000 steps: 20 runs, about 20 minutes on 2 cores", "runs/quick", [
-        (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 11), 25_000,
-         ["--eval-every", "1000"]),
-    ], analyze=True),
+    "quick": Preset(f"uniform against rank-based PER on {QUICK[1][0]}, {len(QUICK[2])} seeds of "
+                    f"{QUICK[3]:,} steps, about 20 minutes on 2 cores, then the analysis, which "
+                    "prints rank-based PER's episodes to the threshold over uniform's",
+                    "runs/quick", [QUICK], analyze=True,
+                    result=("The paper's measures", f"| {QUICK[1][0]} | PER, rank-based |")),
     "field": Preset("the three locomotion tasks at Tianshou's DDPG settings",
                     "sweep/field", [
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
@@ -1044,7 +1050,9 @@ def main(argv=None):
         print("sweep.py: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
     if code == 0 and args.preset and PRESETS[args.preset].analyze and not args.submitit:
-        return analyze(args.out)
+        code = analyze(args.out)
+        if code == 0 and PRESETS[args.preset].result:
+            show_result(args.out / "_analysis" / "results.md", *PRESETS[args.preset].result)
     return code
 
 
@@ -1054,6 +1062,14 @@ def analyze(out):
     command += ["--out", str(out / "_analysis")]
     print(f"analysing: {shlex.join(command)}", flush=True)
     return subprocess.run(command).returncode
+
+
+def show_result(results, section, start):
+    """Print the heading and the rows starting with `start` of one table of results.md."""
+    text = results.read_text().split(f"\n## {section}\n", 1)[1].split("\n## ", 1)[0]
+    table = [line for line in text.splitlines() if line.startswith("|")]
+    rows = [line for line in table[1:] if line.startswith(start)]
+    print(f"{section} ({results}):", table[0], *rows, sep="\n")
 
 
 if __name__ == "__main__":

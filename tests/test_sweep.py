@@ -811,11 +811,25 @@ def test_the_walker2d_1m_preset_runs_uniform_and_rank_based_first():
 
 def test_the_quick_preset_ends_with_its_analysis(monkeypatch, tmp_path, capsys):
     commands = []
+
+    def analysis(command):  # writes the paper grid's results.md, as analyze.py would
+        commands.append(command)
+        (tmp_path / "_analysis").mkdir(exist_ok=True)
+        shutil.copy(REPO / "plots" / "results.md", tmp_path / "_analysis" / "results.md")
+        return subprocess.CompletedProcess(command, 0)
+
     monkeypatch.setattr(sweep, "sweep", lambda runs, args: 0)
-    monkeypatch.setattr(sweep.subprocess, "run", lambda command: commands.append(command) or subprocess.CompletedProcess(command, 0))  # fmt: skip
+    monkeypatch.setattr(sweep.subprocess, "run", analysis)
     assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 0
     assert commands == [[sys.executable, str(REPO / "plots" / "analyze.py"), str(tmp_path),
                          "--out", str(tmp_path / "_analysis")]]  # fmt: skip
+    # then the preset's result: the paper table's heading and rank-based PER's row on its task
+    printed = capsys.readouterr().out.splitlines()
+    results = tmp_path / "_analysis" / "results.md"
+    assert printed[-3] == f"The paper's measures ({results}):"
+    assert printed[-2].startswith("| task | variant | max average return |")
+    assert printed[-1].startswith("| InvertedPendulum-v5 | PER, rank-based |")
+    assert printed[-1].endswith("|") and printed[-1].count("|") == printed[-2].count("|")
     assert sweep.main(["--preset", "paper", "--out", str(tmp_path)]) == 0 and len(commands) == 1
     monkeypatch.setattr(sweep, "sweep", lambda runs, args: 1)  # a run failed: nothing to analyse
     assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 1 and len(commands) == 1
