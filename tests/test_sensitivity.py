@@ -266,6 +266,19 @@ def test_cells_that_ran_other_seeds_are_resampled_on_their_own(tmp_path):
     assert result["d"][1] < result["d"][2]
 
 
+def test_the_seeds_of_two_tasks_are_drawn_apart(tmp_path):
+    # Every default at 100. Without L2 uniform's two seeds give 0 and 200 on
+    # InvertedDoublePendulum-v5, proportional's 200 and 0 on Hopper-v5; the rest stay at 100. Were
+    # the two tasks' seeds drawn together, uniform's move on one task would match proportional's
+    # on the other in every resample and D would be 0 in each; drawn apart, D moves.
+    root = tmp_path / "runs"
+    steady = {(s, flags): [100, 100] for s in (UNIFORM, PROPORTIONAL) for flags in ((), NO_L2)}
+    write_cells(root, steady | {(UNIFORM, NO_L2): [0, 200]}, IDP)
+    write_cells(root, steady | {(PROPORTIONAL, NO_L2): [200, 0]}, HOPPER)
+    result, _ = d_result([str(root)], PROPORTIONAL)
+    assert result["d"][0] == 0.0 and result["d"][1] < 0 < result["d"][2]
+
+
 # InvertedDoublePendulum-v5, every run of a cell alike, every default at 100 (the scale): with
 # tau 0.001 uniform gains 100 and proportional drops 10; without L2 uniform drops 50 and
 # proportional 20. Per pair, |Δ_uniform| - |Δ_PER| is 0.9 and 0.3, the drops' difference
