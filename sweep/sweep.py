@@ -1052,7 +1052,7 @@ def main(argv=None):
     if code == 0 and args.preset and PRESETS[args.preset].analyze and not args.submitit:
         code = analyze(args.out)
         if code == 0 and PRESETS[args.preset].result:
-            show_result(args.out / "_analysis" / "results.md", *PRESETS[args.preset].result)
+            code = show_result(args.out / "_analysis" / "results.md", *PRESETS[args.preset].result)
     return code
 
 
@@ -1065,11 +1065,16 @@ def analyze(out):
 
 
 def show_result(results, section, start):
-    """Print the heading and the rows starting with `start` of one table of results.md."""
-    text = results.read_text().split(f"\n## {section}\n", 1)[1].split("\n## ", 1)[0]
+    """Print the heading and the rows starting with `start` of one table of results.md; 0, or 1
+    (with one line on stderr) where results.md has no such table."""
+    text = results.read_text().split(f"\n## {section}\n", 1)[-1].split("\n## ", 1)[0]
     table = [line for line in text.splitlines() if line.startswith("|")]
     rows = [line for line in table[1:] if line.startswith(start)]
+    if not rows:
+        print(f"sweep.py: {results} has no row {start} under {section!r}", file=sys.stderr)
+        return 1
     print(f"{section} ({results}):", table[0], *rows, sep="\n")
+    return 0
 
 
 if __name__ == "__main__":

@@ -830,6 +830,9 @@ def test_the_quick_preset_ends_with_its_analysis(monkeypatch, tmp_path, capsys):
     assert printed[-2].startswith("| task | variant | max average return |")
     assert printed[-1].startswith("| InvertedPendulum-v5 | PER, rank-based |")
     assert printed[-1].endswith("|") and printed[-1].count("|") == printed[-2].count("|")
+    (tmp_path / "_analysis" / "results.md").write_text("# results\n\n## Runs\n")
+    assert sweep.show_result(results, "The paper's measures", "| InvertedPendulum-v5 |") == 1
+    assert capsys.readouterr().err.endswith("under \"The paper's measures\"\n")
     assert sweep.main(["--preset", "paper", "--out", str(tmp_path)]) == 0 and len(commands) == 1
     monkeypatch.setattr(sweep, "sweep", lambda runs, args: 1)  # a run failed: nothing to analyse
     assert sweep.main(["--preset", "quick", "--out", str(tmp_path)]) == 1 and len(commands) == 1
