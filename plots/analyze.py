@@ -268,7 +268,8 @@ def unprovenanced_warnings(pools):
         return []
     return [
         f"The runs of {', '.join(bare)} carry no provenance (no record of the code they ran: "
-        "they were not made by the sweep, python -m sweep); they are never pooled with runs that have one"
+        "they were not made by the sweep, python -m sweep); they are never pooled with runs that "
+        "have one"
     ]
 
 

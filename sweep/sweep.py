@@ -113,6 +113,16 @@ SENSITIVITY = [
 # The one setting where rank-based PER beat uniform on both tasks of the sensitivity study, on
 # seeds 1-5: the replication preset tests it on seeds that played no part in finding it.
 LEAD = SENSITIVITY[1]
+# The quick preset's grid: on the committed runs, rank-based PER's episodes to the threshold over
+# uniform's has its interval below 1 in at least 95% of draws of 10 seeds (results/preset_power/),
+# and every one of them reached the threshold in under half this budget (results/paper/).
+QUICK = (
+    ["ddpg_uniform", "ddpg_per_rank"],
+    PENDULUMS[:1],
+    range(1, 11),
+    25_000,
+    ["--eval-every", "1000"],
+)
 
 
 @dataclass(frozen=True)
@@ -121,26 +131,27 @@ class Preset:
     out: str  # the default --out, relative to the repository
     groups: list  # (scripts, env ids, seeds, total steps, pass-through flags), run in this order
     analyze: bool = False  # analyse the runs when all are done (python -m plots analyze)
+    result: tuple = ()  # (section of results.md, start of the rows) printed after the analysis
 
 
 # fmt: off
 PRESETS = {
-    "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/paper", [
+    "paper": Preset("Hou et al.'s five tasks at the paper's settings", "sweep/paper", [
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),
-    "quick": Preset("uniform against rank-based PER on InvertedDoublePendulum-v5, 10 seeds of "
-                    "25,000 steps: 20 runs, about 20 minutes on 2 cores", "runs/quick", [
-        (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 11), 25_000,
-         ["--eval-every", "1000"]),
-    ], analyze=True),
-    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",
+    "quick": Preset(f"uniform against rank-based PER on {QUICK[1][0]}, {len(QUICK[2])} seeds of "
+                    f"{QUICK[3]:,} steps, about 20 minutes on 2 cores, then the analysis, which "
+                    "prints rank-based PER's episodes to the threshold over uniform's",
+                    "runs/quick", [QUICK], analyze=True,
+                    result=("The paper's measures", f"| {QUICK[1][0]} | PER, rank-based |")),
+    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings",
                     "sweep/field", [
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
     ]),
     "cause": Preset("the field settings with one change each towards Tianshou's DDPG, on "
-                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps: "
-                    "33 runs", "sweep/cause", [
+                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps",
+                    "sweep/cause", [
         *[(["ddpg_uniform"], LOCOMOTION[1::-1], [seed], 100_000,
            with_flags(FIELD, change) + ["--eval-every", "5000"])
           for seed in range(1, 4) for change in CAUSES],  # seed 1 of every change first
@@ -148,13 +159,13 @@ PRESETS = {
         (["ddpg_uniform"], LOCOMOTION[2:], range(1, 4), 100_000,
          with_flags(FIELD, NO_WARM_UP) + ["--eval-every", "5000"]),
     ]),
-    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
+    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2",
                     "sweep/no_l2", [
         (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000,
          ["--critic-l2", "0", "--eval-every", "5000"]),
     ]),
     "sensitivity": Preset("one setting at a time from the paper's, on InvertedDoublePendulum-v5 "
-                          "and Hopper-v5: 165 runs", "sweep/sensitivity", [
+                          "and Hopper-v5", "sweep/sensitivity", [
         (SCRIPTS, ["Hopper-v5"], range(1, 6), 100_000, ["--eval-every", "5000"]),
         *[(SCRIPTS, env_ids, range(1, 6), steps, setting + ["--eval-every", every])
           for setting in SENSITIVITY
@@ -162,11 +173,25 @@ PRESETS = {
                                         (["Hopper-v5"], 100_000, "5000")]],
     ]),
     "replication": Preset("rank-based PER against uniform at --critic-lr 1e-4, the sensitivity "
-                          "study's one lead, on new seeds (6-10): 20 runs", "sweep/replication", [
+                          "study's one lead, on new seeds (6-10)", "sweep/replication", [
         (["ddpg_uniform", "ddpg_per_rank"], env_ids, range(6, 11), steps,
          LEAD + ["--eval-every", every])
         for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
                                       (["Hopper-v5"], 100_000, "5000")]
+    ]),
+    # the same runs as --env-ids Hopper-v5 Walker2d-v5 --seeds 6-10 --total-timesteps 300000
+    # -- --eval-every 5000, so either command resumes the other's
+    "ten-seeds": Preset("seeds 6-10 of the paper's grid on Hopper-v5 and Walker2d-v5, to make "
+                        "ten seeds with sweep/paper", "sweep/seeds_6-10", [
+        (SCRIPTS, LOCOMOTION[:2], range(6, 11), 300_000, ["--eval-every", "5000"]),
+    ]),
+    "walker2d-1m": Preset("Walker2d-v5 at the paper's settings for 1,000,000 steps, evaluated "
+                          "every 10,000: uniform and rank-based PER, then proportional",
+                          "sweep/walker2d_1m", [
+        (["ddpg_uniform", "ddpg_per_rank"], LOCOMOTION[1:2], range(1, 6), 1_000_000,
+         ["--eval-every", "10000"]),
+        (["ddpg_per_proportional"], LOCOMOTION[1:2], range(1, 6), 1_000_000,
+         ["--eval-every", "10000"]),
     ]),
 }
 # fmt: on
@@ -278,7 +303,8 @@ def parse_args(argv):
     # fmt: off
     add("--preset", choices=PRESETS, metavar="NAME",
         help="a whole grid instead of --env-ids, --seeds, --total-timesteps and the flags after "
-             "--: " + "; ".join(f"{name}: {preset.help}" for name, preset in PRESETS.items()))
+             "--: " + "; ".join(f"{name}: {preset.help}: {len(preset_runs(name))} runs"
+                                for name, preset in PRESETS.items()))
     add("--scripts", nargs="+", choices=SCRIPTS, metavar="SCRIPT",
         help="of ddpg_uniform, ddpg_per_proportional, ddpg_per_rank (default: all three; with "
              "--preset, the preset's runs of these scripts)")
@@ -941,7 +967,9 @@ def main(argv=None):
     except OSError as error:  # a full disk, a folder made read-only meanwhile
         cli.fail(f"cannot write in {args.out}: {error.strerror or error}", code=1)
     if code == 0 and args.preset and PRESETS[args.preset].analyze and not args.submitit:
-        return analyze(args.out)
+        code = analyze(args.out)
+        if code == 0 and PRESETS[args.preset].result:
+            code = show_result(args.out / "_analysis" / "results.md", *PRESETS[args.preset].result)
     return code
 
 
@@ -950,3 +978,16 @@ def analyze(out):
     command = [sys.executable, "-m", "plots", "analyze", str(out), "--out", str(out / "_analysis")]
     print(f"analysing: {shlex.join(command)}", flush=True)
     return subprocess.run(command, cwd=ROOT).returncode
+
+
+def show_result(results, section, start):
+    """Print the heading and the rows starting with `start` of one table of results.md; 0, or 1
+    (with one line on stderr) where results.md has no such table."""
+    text = results.read_text().split(f"\n## {section}\n", 1)[-1].split("\n## ", 1)[0]
+    table = [line for line in text.splitlines() if line.startswith("|")]
+    rows = [line for line in table[1:] if line.startswith(start)]
+    if not rows:
+        print(f"sweep: {results} has no row {start} under {section!r}", file=sys.stderr)
+        return 1
+    print(f"{section} ({results}):", table[0], *rows, sep="\n")
+    return 0
