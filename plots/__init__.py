@@ -13,5 +13,6 @@ the commands). The library under the commands, one module per job:
 - provenance: git, blobs, imported files, the machine, a script's Args.
 
 Each command is a module of its own that no other imports: analyze, anchor, sensitivity,
-corner_policy, policy_probe, per_sampling, bootstrap_coverage, and regenerate (`all`).
+corner_policy, policy_probe, preset_power, per_sampling, bootstrap_coverage, and regenerate
+(`all`).
 """

@@ -11,6 +11,7 @@ COMMANDS = {
     "sensitivity": ("sensitivity", "one hyperparameter at a time from the defaults"),
     "corner-policy": ("corner_policy", "which evaluations an actor stuck at a corner played"),
     "policy-probe": ("policy_probe", "what a saved actor does: bounds, reward parts"),
+    "preset-power": ("preset_power", "how often a comparison would show on other seeds"),
     "per-sampling": ("per_sampling", "the teaching figure of rank-based sampling"),
     "bootstrap-coverage": ("bootstrap_coverage", "how often the nominal 95% intervals cover"),
     "all": ("regenerate", "every results file from the committed runs (--check: compare)"),

@@ -45,6 +45,8 @@ STUDIES = [
                      "--out", "{out}/seeds_1-10", "--seeds", "1-10"]),
     ("learning_check", ["analyze", "sweep/learning_check", "--out", "{out}"]),
     ("quick_example", ["analyze", "sweep/quick_example", "--out", "{out}"]),
+    ("preset_power", ["preset-power", "sweep/paper", "--env-ids", "InvertedPendulum-v5",
+                      "InvertedDoublePendulum-v5", "--steps", "25000", "50000", "--out", "{out}"]),
     ("per_sampling", ["per-sampling", "--out", "{out}"]),
     ("bootstrap_coverage", ["bootstrap-coverage", "--out", "{out}"]),
 ]
