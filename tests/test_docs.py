@@ -10,11 +10,12 @@ and each space made a "-"; a repeated id gets "-1", "-2", ... Links with a schem
 are not checked. Code blocks and code spans are neither links nor headings.
 
 Numbers. The generated results are the files under results/ other than its README.md pages, which
-are documents. In every document:
+are documents. Each paragraph is read as one line, so that what wraps onto the next line (a link,
+a code span, an interval) still counts. In every document:
 - every interval written `x [lo, hi]` is, as the same three strings, an interval of some
   generated file;
 - every run count written `N runs` or `N <one or two words> runs` (not `k of N runs`, a finding)
-  names its runs in the first code span after it, on its line or the next: a folder or a glob
+  names its runs in a code span that starts at most 60 characters after it: a folder or a glob
   under sweep/ (`sweep/field/*__ddpg_per_*`), where that many committed run folders (folders with
   a config.json) lie.
 A study's page results/<study>/README.md goes further: every number of its prose (outside code)
@@ -159,10 +160,35 @@ def outside_fences(text):
         yield number, line
 
 
-def prose_lines(text):
-    """(line number, line) outside fenced code blocks, with code spans blanked."""
-    for number, line in outside_fences(text):
-        yield number, CODE_SPAN.sub(lambda m: " " * len(m.group(0)), line)
+BLOCK_START = re.compile(r"^ {0,3}(#|\||[-*+] |\d+[.)] )")
+
+
+def paragraphs(text):
+    """(line number, text) of each paragraph outside fenced code blocks, its lines joined by a
+    space, so that a link, a code span, an interval or a run count that wraps onto the next line
+    reads as one. A heading, a table row and a list item each start a paragraph."""
+    number, last, lines = None, 0, []
+    for at, line in outside_fences(text):
+        if lines and (not line.strip() or BLOCK_START.match(line) or at != last + 1):
+            yield number, " ".join(lines)
+            lines = []
+        if line.strip():
+            if not lines:
+                number = at
+            lines.append(line.strip())
+        last = at
+    if lines:
+        yield number, " ".join(lines)
+
+
+def blank_code(text):
+    return CODE_SPAN.sub(lambda m: " " * len(m.group(0)), text)
+
+
+def prose(text):
+    """(line number, text) of each paragraph, with code spans blanked."""
+    for number, paragraph in paragraphs(text):
+        yield number, blank_code(paragraph)
 
 
 def read(path):
@@ -194,10 +220,12 @@ def anchors(path):
 
 def links(path):
     """(line number, target) of every link and reference definition in a Markdown file."""
-    for number, line in prose_lines(read(path)):
-        for match in LINK.finditer(line):
+    text = read(path)
+    for number, paragraph in prose(text):
+        for match in LINK.finditer(paragraph):
             yield number, match.group(2)
-        reference = REFERENCE.match(line)
+    for number, line in outside_fences(text):
+        reference = REFERENCE.match(blank_code(line))
         if reference:
             yield number, reference.group(1)
 
@@ -273,8 +301,8 @@ def untied_intervals(path, known):
     """Each `x [lo, hi]` of a document's prose that no generated file holds."""
     return [
         f"{path}:{number}: {x} [{lo}, {hi}] is in no file under {RESULTS}"
-        for number, line in prose_lines(read(path))
-        for x, lo, hi in INTERVAL.findall(line)
+        for number, paragraph in prose(read(path))
+        for x, lo, hi in INTERVAL.findall(paragraph)
         if (x, lo, hi) not in known
     ]
 
@@ -295,15 +323,12 @@ def run_folders(pattern):
 
 def run_counts(text):
     """(line number, count, the code span naming its runs or None) of every `N runs`: the first
-    code span after it on its line, or on the next line where the text wraps."""
-    lines = list(outside_fences(text))
-    for i, (number, line) in enumerate(lines):
-        blanked = CODE_SPAN.sub(lambda m: " " * len(m.group(0)), line)
-        after = "" if i + 1 == len(lines) or lines[i + 1][0] != number + 1 else lines[i + 1][1]
-        for match in RUN_COUNT.finditer(blanked):
-            span = CODE_SPAN.search(line[match.end() :] + "\n" + after)
-            named = span.group(2) if span else None
-            yield number, int(match.group(1).replace(",", "")), named
+    code span of its paragraph that starts within 60 characters after it."""
+    for number, paragraph in paragraphs(text):
+        for match in RUN_COUNT.finditer(blank_code(paragraph)):
+            span = CODE_SPAN.search(paragraph, match.end())
+            near = span and span.start() - match.end() <= 60
+            yield number, int(match.group(1).replace(",", "")), span.group(2) if near else None
 
 
 def wrong_run_counts(path):
@@ -333,10 +358,10 @@ def page_sources(page):
 def prose_numbers(text):
     """(line number, number) of the prose: code, link targets and run counts (checked against
     the run folders instead) left out."""
-    for number, line in prose_lines(text):
-        line = LINK.sub(lambda m: m.group(1), line)
-        line = RUN_COUNT.sub(" runs", line)
-        for token in TOKEN.findall(line):
+    for number, paragraph in prose(text):
+        paragraph = LINK.sub(lambda m: m.group(1), paragraph)
+        paragraph = RUN_COUNT.sub(" runs", paragraph)
+        for token in TOKEN.findall(paragraph):
             yield number, token
 
 
@@ -516,26 +541,32 @@ def test_checker_ties_numbers_to_results(repo):
         {
             "results/paper/results.md": "| 0.33 [0.21, 0.46] | 1,737 [1,246, 2,123] | seeds 1, 5 |",
             "results/paper/README.md": "Here 0.33 [0.21, 0.46] and 1,737, in Hopper-v5, seeds 1-5."
-            " Not 0.34 [0.21, 0.46], nor 1,738. `--tau 0.001` is code.\n",
+            " Not 0.34 [0.21, 0.46], nor 1,738. `--tau 0.001` is code. Wrapped: 0.35 [0.21,\n"
+            "0.46] too.\n",
             "sweep/paper/a__1/config.json": "{}",
             "sweep/paper/b__1/config.json": "{}",
             "sweep/paper/b__2/config.json": "{}",
             "sweep/paper/nested/c__1/config.json": "{}",
             "doc.md": "4 runs (`sweep/paper/`), 2 b runs (`sweep/paper/b__*`), 3 runs"
             " (`sweep/paper/`), 5 runs here `code`, 4 runs\n(`sweep/paper/`) wrapped, 1 runs\n\n"
-            "`sweep/paper/` a paragraph too far, 3 of 4 runs a part.\n```\n9 runs\n```\n",
+            "`sweep/paper/` a paragraph too far, 3 of 4 runs a part.\n```\n9 runs\n```\n"
+            "7 runs, and then a stretch of words that goes on for far too long to name them,"
+            " `sweep/paper/`.\n",
         }
     )
     known = generated_intervals()
     assert untied_intervals("results/paper/README.md", known) == [
-        "results/paper/README.md:1: 0.34 [0.21, 0.46] is in no file under results/"
+        "results/paper/README.md:1: 0.34 [0.21, 0.46] is in no file under results/",
+        "results/paper/README.md:1: 0.35 [0.21, 0.46] is in no file under results/",
     ]
     assert [p.split(": ", 1)[1] for p in foreign_numbers("results/paper/README.md")] == [
         "0.34 is in none of results/paper/results.md",
         "1,738 is in none of results/paper/results.md",
+        "0.35 is in none of results/paper/results.md",
     ]
     assert [p.split(": ", 1)[1] for p in wrong_run_counts("doc.md")] == [
         "3 runs, but `sweep/paper/` holds 4",
         "5 runs names no folder under sweep/ after it",
         "1 runs names no folder under sweep/ after it",
+        "7 runs names no folder under sweep/ after it",
     ]
