@@ -497,3 +497,20 @@ def test_the_analysis_does_not_depend_on_runs_dir(tmp_path):
         text = (tmp_path / "out" / "results.md").read_text()
         tables.append(text.split("\n", 4)[4])  # all but the heading and the Made-by line
     assert tables[0] == tables[1]
+
+
+def test_an_out_that_cannot_be_written_or_fills_up_is_one_line(tmp_path):
+    root = str(tmp_path / "runs")
+    make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+    (tmp_path / "file").write_text("")
+    below_a_file = analyze_command(root, "--out", str(tmp_path / "file" / "out"))
+    assert below_a_file.returncode == 2 and "Traceback" not in below_a_file.stderr
+    assert below_a_file.stderr.splitlines()[-1].endswith("/file/out: Not a directory")
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "results.md.part").symlink_to("/dev/full")  # every write to it: no space left
+    filled = analyze_command(root, "--out", str(full))
+    assert filled.returncode == 1 and "Traceback" not in filled.stderr
+    last = filled.stderr.splitlines()[-1]
+    assert last.endswith(f"cannot write {full / 'results.md'}: No space left on device")
+    assert not (full / "results.md").exists() and not (full / "results.md.part").exists()
