@@ -581,3 +581,19 @@ def test_the_committed_results_regenerate():
     done = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=REPO)
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.splitlines()[-1].endswith("; all equal")
+
+
+@pytest.mark.parametrize(
+    "command, line",
+    [
+        (["plots", "nope"], "plots: error: no command 'nope': one of analyze, anchor,"),
+        (["plots", "analyze", "--reps"], "plots analyze: error: argument --reps: expected one"),
+        (["sweep.equivalence", "no-such-commit"], "sweep.equivalence: error: no-such-commit is"),
+    ],
+)
+def test_the_commands_speak_with_one_error_line(command, line):
+    done = subprocess.run(
+        [sys.executable, "-m", *command], capture_output=True, text=True, cwd=REPO, timeout=60
+    )
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.count("\n") == 1 and done.stderr.startswith(line), done.stderr
