@@ -1,6 +1,6 @@
 """How much each variant's returns move when one hyperparameter moves from the scripts' defaults.
 
-    python plots/sensitivity.py sweep/runs sweep/sensitivity --out plots/sensitivity --seeds 1-5
+    python -m plots sensitivity sweep/paper sweep/sensitivity --out results/sensitivity --seeds 1-5
 
 The paper claims that PER makes DDPG less sensitive to its hyperparameters. This tool reads run
 folders made at the scripts' defaults and at settings that change one flag from them, and writes
@@ -10,16 +10,17 @@ into --out:
   the final return and the AUC (analyze.py's definitions) as the IQM across seeds with its 95%
   stratified bootstrap CI, the change from the variant's default point with its CI, the fraction
   of runs that reached the task's threshold (analyze.THRESHOLDS), and P(PER > uniform) per
-  setting; then D, how much less a PER variant changes than uniform, per task and over all tasks,
-  and the verdict on the paper's claim; then which runs were used and which were left out;
+  setting; then D, how much less a PER variant changes than uniform, and the harm-only D, how
+  much less it loses, per task and over all tasks, both with each pair left out in turn, and
+  the verdict on the paper's claim; then which runs were used and which were left out;
 - sensitivity.png: per task, the final return of the three variants at the defaults and at each
-  setting (IQM, bars: 95% bootstrap CI).
+  setting (IQM, bars: 95% bootstrap CI), D and the harm-only D over all tasks in the caption.
 
 Configurations. Runs are grouped by (env_id, script, total_timesteps, flags): the flags are
 run_folders' (Run.flags after identify, so equivalent versions count as one) less eval_every and
 eval_episodes, which change only the measurement. Inside a configuration runs pool by
 run_folders.choose_group: the same canonical files and the same flags, one run per seed. The
-defaults are those of each script's Args dataclass, imported from the script. A configuration
+defaults are those of each script's Args dataclass, read from its source. A configuration
 whose flags equal them is the default point of its task; one that differs in exactly one flag is
 that flag's setting, labelled like `--critic-l2 0`; one that differs in more is left out. A flag
 that a run's version of the script did not have (not in its config.json, nor filled in by the
@@ -33,65 +34,58 @@ The statistics. For variant v, task t and setting s, with IQM_v(s) the IQM of v'
     S_v      = mean over the settings of |Δ_v(s)|                (v's sensitivity)
     D        = mean over the (task, setting) pairs of |Δ_uniform(s)| - |Δ_PER(s)|
 
-D > 0: the PER variant's returns move less than uniform's. A pair enters D when both variants
+    H_v      = mean over the settings of max(0, -Δ_v(s))        (v's drops: a gain counts 0)
+    harm-only D = H_uniform - H_PER
+
+D > 0: the PER variant's returns move less than uniform's; harm-only D > 0: it loses less when a
+setting moves, the robustness the paper means (D counts a gain as a change). Both are also given
+with each (task, setting) pair left out in turn, to show how much of them one pair makes. A pair
+enters D when both variants
 have at least 2 seeds at the setting and at the default (one seed has no spread to resample), and
 when its task's scale is clearly above 0, its 95% CI above 0: a level near 0 would inflate every
 change, and one below 0 is no unit (HalfCheetah-v5 at the defaults, where most runs fail, has an
-IQM of -280). The interval of D (and of S_v) is the 95% percentile bootstrap in which the seeds
-of every (task, variant, setting) cell are resampled on their own, the scale recomputed in every
+IQM of -280). The interval of D (and of S_v, H_v, the harm-only D and the leave-one-out D) is
+the 95% percentile bootstrap in which the seeds of a task are drawn once for all its cells that
+ran the same seeds, so that the runs of one seed (one environment seed, one initial network)
+move together; cells that ran other seeds draw on their own; the scale is recomputed in every
 replicate. P(PER changes less than uniform) is the fraction of those replicates in which D > 0,
-a replicate with D = 0 counting one half: a bootstrap probability, not a p-value. The verdict on
-the claim, per PER variant and metric, over all tasks: "supported" when D's interval lies above
-0 (its low end > 0), "contradicted" when it lies below 0 (its high end < 0), "not shown"
-otherwise. Each is computed for the final return and for the AUC.
+P(PER loses less) the same of the harm-only D, a replicate at 0 counting one half: bootstrap
+probabilities, not p-values. The verdict on the claim, per PER variant and metric, over all
+tasks: "supported" when D's interval lies above 0 (its low end > 0), "contradicted" when it
+lies below 0 (its high end < 0), "not shown" otherwise; the same rule gives the harm-only
+verdict. Each is computed for the final return and for the AUC.
 
 Runs are read by run_folders (its refusals are named on stderr); --seeds and --env-ids keep
 only some. Bad input prints one line on stderr, exits with code 2 and writes nothing.
 """
 
-import argparse
 import dataclasses
-import importlib
 import json
 import os
-import re
-import shlex
 import sys
+import textwrap
 from collections import defaultdict
 from functools import cache
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import figures  # noqa: E402
-from analyze import (  # noqa: E402
+from plots import cli, figures
+from plots.estimators import iqm, pooled_iqm
+from plots.measures import (
     BASELINE,
     THRESHOLDS,
     VARIANTS,
     area_under_curve,
     cell,
     estimate,
-    fail,
     final_return,
     first_reach,
     improvement_cell,
 )
-from estimators import bootstrap_replicates, iqm, pooled_iqm  # noqa: E402
-from run_folders import (  # noqa: E402
-    EQUIVALENCES,
-    POOL_IGNORES,
-    EquivalenceError,
-    find_run_dirs,
-    flag_option,
-    pool_by,
-    read_equivalences,
-    usable_runs,
-)
+from plots.provenance import ROOT, script_args
+from plots.run_folders import POOL_IGNORES, flag_option, pool_by
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # where the scripts are
 MEASUREMENT = {"eval_every", "eval_episodes"}  # flags that change what is measured, not learned
 TASK = {"env_id", "total_timesteps"}  # flags that name the task, not a setting
 DEFAULT = "default"  # the setting label of a default point
@@ -105,15 +99,12 @@ PER_VARIANTS = [script for script in VARIANTS if script != BASELINE]
 
 @cache
 def script_defaults(script):
-    """{flag: default} of a script's Args, the flags of POOL_IGNORES, TASK and MEASUREMENT left
-    out; None where the repository has no such script."""
-    if not os.path.exists(os.path.join(ROOT, f"{script}.py")):
+    """{flag: default} of a script's Args (provenance.script_args), the flags of POOL_IGNORES,
+    TASK and MEASUREMENT left out; None where the repository has no such script."""
+    if not (ROOT / f"{script}.py").exists():
         return None
-    if ROOT not in sys.path:
-        sys.path.insert(0, ROOT)  # the PER scripts import sumtree.py from beside them
-    fields = dataclasses.fields(importlib.import_module(script).Args)
     skip = POOL_IGNORES | TASK | MEASUREMENT
-    return {f.name: f.default for f in fields if f.name not in skip}
+    return {name: default for name, (_, default) in script_args(script).items() if name not in skip}
 
 
 def setting_flags(run):
@@ -357,17 +348,34 @@ def pairs_for(tasks, per, metric, reps, seed):
     return pairs, left
 
 
-def moved(level, scale, script, task, setting):
-    """|Δ_script(setting)|: the change of the IQM from the default point over the task's scale."""
-    shift = level(task, script, setting) - level(task, script, DEFAULT)
-    return np.abs(shift / scale(task))
+def shift(level, scale, script, task, setting):
+    """Δ_script(setting): the change of the IQM from the default point over the task's scale."""
+    change_ = level(task, script, setting) - level(task, script, DEFAULT)
+    return change_ / np.abs(scale(task))
+
+
+def pair_changes(level, scale, pairs, per):
+    """Per pair, rows (|Δ_uniform|, |Δ_PER|, uniform's drop, PER's drop): a drop is the fall
+    below the default, max(0, -Δ), zero for a gain."""
+    rows = []
+    for task, setting in pairs:
+        uniform, prioritized = (shift(level, scale, v, task, setting) for v in (BASELINE, per))
+        rows.append([np.abs(uniform), np.abs(prioritized), np.maximum(0, -uniform)])
+        rows[-1].append(np.maximum(0, -prioritized))
+    return np.array(rows)
 
 
 def d_parts(level, scale, pairs, per):
-    """(D, S_uniform, S_per) from the cells' IQMs (`level`) and the tasks' scales."""
-    uniform = np.mean([moved(level, scale, BASELINE, t, s) for t, s in pairs], axis=0)
-    prioritized = np.mean([moved(level, scale, per, t, s) for t, s in pairs], axis=0)
-    return uniform - prioritized, uniform, prioritized
+    """(D, S_uniform, S_per, harm-only D, H_uniform, H_per) from the cells' IQMs (`level`) and
+    the tasks' scales, then D and the harm-only D with each pair left out in turn."""
+    changes = pair_changes(level, scale, pairs, per)
+    moved, harm = changes[:, 0] - changes[:, 1], changes[:, 2] - changes[:, 3]
+    found = [moved.mean(axis=0), *changes[:, :2].mean(axis=0)]
+    found += [harm.mean(axis=0), *changes[:, 2:].mean(axis=0)]
+    if len(pairs) > 1:  # the mean of the other pairs: (sum - this pair) / (n - 1)
+        for parts in (moved, harm):
+            found += list((parts.sum(axis=0) - parts) / (len(pairs) - 1))
+    return found
 
 
 def cell_functions(keys, cells, axis):
@@ -386,34 +394,52 @@ def cell_functions(keys, cells, axis):
 
 
 def d_cells(tasks, pairs, per, metric):
-    """(keys, scores): the cells D reads, (task, script, setting), every default point of each
-    task of `pairs` among them (the scale), and their per-run scores."""
+    """(keys, scores, seeds): the cells D reads, (task, script, setting), every default point of
+    each task of `pairs` among them (the scale), their per-run scores and seeds, by seed."""
     keys = []
     for task in dict.fromkeys(task for task, _ in pairs):
         keys += [(task, script, DEFAULT) for script in tasks[task]]
     keys += [(task, script, setting) for task, setting in pairs for script in (BASELINE, per)]
-    return keys, [scores(tasks[t][s][p].runs, metric) for t, s, p in keys]
+    runs = [sorted(tasks[t][s][p].runs, key=lambda run: run.seed) for t, s, p in keys]
+    return keys, [scores(r, metric) for r in runs], [tuple(run.seed for run in r) for r in runs]
+
+
+def seed_resamples(keys, values, seeds, reps, seed):
+    """Each cell's scores in `reps` resamples of the seeds, (reps, runs): the seeds are drawn
+    once per task for all its cells that ran the same seeds, so the runs of one seed move
+    together (they share the seed's environment and initial weights); cells of other seeds
+    draw on their own."""
+    rng = np.random.default_rng(seed)
+    draws = {}
+    for (task, _, _), ran in zip(keys, seeds):
+        if (task, ran) not in draws:
+            draws[task, ran] = rng.integers(len(ran), size=(reps, len(ran)))
+    return [cell[draws[key[0], ran]] for key, cell, ran in zip(keys, values, seeds)]
+
+
+D_PARTS = ["d", "s_uniform", "s_per", "harm", "h_uniform", "h_per"]
 
 
 def d_estimate(tasks, pairs, per, metric, reps, seed):
-    """D and the sensitivities S with their 95% CIs ({"d", "s_uniform", "s_per"}: (point, low,
-    high)), P(PER changes less than uniform) ("p"), the number of pairs in which PER moved less
-    at the point estimate ("fewer") and each task's scale ("scale")."""
-    keys, values = d_cells(tasks, pairs, per, metric)
-
-    def statistic(*cells, axis=0):  # every cell a sample of one stratum
-        level, scale = cell_functions(keys, [cell[0] for cell in cells], axis)
-        return np.stack(d_parts(level, scale, pairs, per), axis=-1)
-
-    samples = [[cell] for cell in values]
-    replicates = bootstrap_replicates(statistic, *samples, reps=reps, seed=seed)
+    """D, the sensitivities S, the harm-only D and its H with their 95% CIs ({"d", "s_uniform",
+    "s_per", "harm", "h_uniform", "h_per"}: (point, low, high)), D and the harm-only D with each
+    pair left out ("d_without", "harm_without": {pair: (point, low, high)}, with 2+ pairs),
+    P(PER changes less than uniform) ("p") and loses less ("p_harm"), the number of pairs in
+    which PER moved less at the point estimate ("fewer") and each task's scale ("scale")."""
+    keys, values, seeds = d_cells(tasks, pairs, per, metric)
+    resampled = seed_resamples(keys, values, seeds, reps, seed)
+    replicates = np.stack(d_parts(*cell_functions(keys, resampled, 1), pairs, per), axis=-1)
     low, high = np.percentile(replicates, [2.5, 97.5], axis=0)
     level, scale = cell_functions(keys, values, 0)
     point = d_parts(level, scale, pairs, per)
-    names = ["d", "s_uniform", "s_per"]
-    result = {name: (float(point[i]), low[i], high[i]) for i, name in enumerate(names)}
-    d = replicates[:, 0]
-    result["p"] = float(np.mean(d > 0) + 0.5 * np.mean(d == 0))  # a tie counts one half
+    found = [(float(point[i]), low[i], high[i]) for i in range(len(point))]
+    result = dict(zip(D_PARTS, found))
+    left = found[len(D_PARTS) :]
+    result["d_without"] = dict(zip(pairs, left[: len(left) // 2]))
+    result["harm_without"] = dict(zip(pairs, left[len(left) // 2 :]))
+    for name, column in (("p", 0), ("p_harm", 3)):
+        d = replicates[:, column]
+        result[name] = float(np.mean(d > 0) + 0.5 * np.mean(d == 0))  # a tie counts one half
     result["fewer"] = sum(d_parts(level, scale, [pair], per)[0] > 0 for pair in pairs)
     result["scale"] = {task: float(scale(task)) for task, _ in pairs}
     return result
@@ -460,10 +486,42 @@ def d_row(name, result, pairs, per):
     return "| " + " | ".join(cells) + " |"
 
 
+HARM_COLUMNS = [
+    "PER variant",
+    "task",
+    "settings",
+    "H uniform [95% CI]",
+    "H PER [95% CI]",
+    "harm-only D [95% CI]",
+    "P(PER loses less)",
+]
+
+
+def harm_row(name, result, pairs, per):
+    """One row of a harm-only table."""
+    cells = [label(per), name, str(len(pairs))]
+    cells += [cell(result[key], 3) for key in ("h_uniform", "h_per", "harm")]
+    return "| " + " | ".join(cells + [f"{result['p_harm']:.3f}"]) + " |"
+
+
+def without_rows(result, per):
+    """The leave-one-out rows of one PER variant: D and the harm-only D without each pair."""
+    return [
+        f"| {label(per)} | {task_name(task)}, `{setting}` | {cell(d, 3)} "
+        f"| {cell(result['harm_without'][task, setting], 3)} |"
+        for (task, setting), d in result["d_without"].items()
+    ]
+
+
 def d_table(tasks, metric, reps, seed):
-    """(the D table of one metric, {PER variant: D over all tasks, or None without pairs}, lines
-    on the settings left out of D)."""
+    """(the D, harm-only and leave-one-out tables of one metric, {PER variant: the d_estimate
+    over all tasks, or None without pairs}, lines on the settings left out of D)."""
     lines = ["| " + " | ".join(D_COLUMNS) + " |", "|---|---" + "|---:" * 7 + "|"]
+    harm = ["| " + " | ".join(HARM_COLUMNS) + " |", "|---|---" + "|---:" * 5 + "|"]
+    without = [
+        "| PER variant | pair left out | D without it [95% CI] | harm-only D without it [95% CI] |",
+        "|---|---|---:|---:|",
+    ]
     overall, left_out = {}, []
     for per in PER_VARIANTS:
         pairs, left = pairs_for(tasks, per, metric, reps, seed)
@@ -476,25 +534,61 @@ def d_table(tasks, metric, reps, seed):
         if len(by_task) > 1:
             rows.append(("all tasks", pairs))
             results.append(d_estimate(tasks, pairs, per, metric, reps, seed))
-        overall[per] = results[-1]["d"] if results else None
+        overall[per] = results[-1] if results else None
         lines += [d_row(name, result, some, per) for (name, some), result in zip(rows, results)]
+        harm += [harm_row(name, result, some, per) for (name, some), result in zip(rows, results)]
+        without += without_rows(results[-1], per) if results else []
     if len(lines) == 2:
-        lines = [
-            "No setting has runs of both uniform and a PER variant beside their default points."
-        ]
-    return "\n".join(lines), overall, left_out
+        text = "No setting has runs of both uniform and a PER variant beside their default points."
+        return text, overall, left_out
+    text = "\n".join(lines) + "\n\nCounting only the drops below the default:\n\n" + "\n".join(harm)
+    if len(without) > 2:
+        text += "\n\nWith each pair left out in turn, over all the other pairs:\n\n"
+        text += "\n".join(without)
+    return text, overall, left_out
+
+
+def without_range(result):
+    """'from a to b, every interval holding 0' (or how many do not) over the leave-one-out D."""
+    found = list(result["d_without"].values())
+    if not found:
+        return ""
+    points = [d[0] for d in found]
+    clear = sum(verdict(*d[1:]) != "not shown" for d in found)
+    holding = "every interval holding 0" if not clear else f"{clear} intervals clear of 0"
+    return f"; with one pair left out D is {min(points):.3f} to {max(points):.3f}, {holding}"
 
 
 def verdict_lines(overall_by_metric):
-    """One line per PER variant: the verdict on each metric."""
+    """One line per PER variant: the verdict on each metric, from D and from the harm-only D."""
     lines = []
     for per in PER_VARIANTS:
         parts = []
         for (_, name, _), overall in zip(METRICS, overall_by_metric):
-            d = overall[per]
-            found = "not shown (no setting to compare)" if d is None else f"**{verdict(*d[1:])}**"
-            parts.append(f"{name} {found}" + (f", D = {cell(d, 3)}" if d is not None else ""))
+            result = overall[per]
+            if result is None:
+                parts.append(f"{name} not shown (no setting to compare)")
+                continue
+            d, harm = result["d"], result["harm"]
+            parts.append(
+                f"{name} **{verdict(*d[1:])}**, D = {cell(d, 3)}, harm-only D = {cell(harm, 3)} "
+                f"(**{verdict(*harm[1:])}**){without_range(result)}"
+            )
         lines.append(f"- {label(per)}: " + "; ".join(parts) + ".")
+    return "\n".join(lines)
+
+
+def caption(overall_by_metric):
+    """The figure's caption: D and the harm-only D of each PER variant on the final return."""
+    lines = []
+    for per in PER_VARIANTS:
+        result = overall_by_metric[0][per]
+        if result is not None:
+            d, harm = result["d"], result["harm"]
+            lines.append(
+                f"{label(per)}: D = {cell(d, 3)} ({verdict(*d[1:])}), harm-only D = "
+                f"{cell(harm, 3)} ({verdict(*harm[1:])}){without_range(result)}"
+            )
     return "\n".join(lines)
 
 
@@ -588,15 +682,20 @@ def runs_section(study, not_used):
     return "\n".join(lines)
 
 
-def markdown(study, command, reps, seed, not_used=""):
-    """The whole of sensitivity.md."""
+def d_tables(study, reps, seed):
+    """d_table of each metric, in METRICS' order."""
+    return [d_table(study.tasks, metric, reps, seed) for metric, _, _ in METRICS]
+
+
+def markdown(study, command, reps, seed, not_used="", tables=None):
+    """The whole of sensitivity.md (`tables`: d_tables, computed here if not given)."""
     missing = defaultdict(lambda: defaultdict(list))
     for task, script, setting, _, why in study.left_out:
         if setting is not None:  # a setting without its default point
             missing[task][script].append(setting)
     tasks = sorted(set(study.tasks) | set(missing))
     sections = [task_section(t, study.tasks.get(t, {}), missing[t], reps, seed) for t in tasks]
-    tables = [d_table(study.tasks, metric, reps, seed) for metric, _, _ in METRICS]
+    tables = tables or d_tables(study, reps, seed)
     d_parts_md = []
     for (_, name, _), (table, _, left_out) in zip(METRICS, tables):
         d_parts_md += [f"### {name[0].upper()}{name[1:]}", table]
@@ -628,16 +727,24 @@ def markdown(study, command, reps, seed, not_used=""):
             "|Δ_PER(s)|, so D > 0 when the PER variant's returns move less than uniform's. A "
             f"pair enters when both variants have the setting and the default point with "
             f"{MIN_PAIR_SEEDS}+ seeds each, and the task's scale is clearly above 0 (its 95% CI "
-            "above 0; near 0 it would inflate every change). Brackets: 95% bootstrap CI, the "
-            "seeds of every (task, variant, setting) cell resampled on their own and the scale "
-            "recomputed in each resample. P(PER changes less): the fraction of those resamples "
-            "in which D > 0 (D = 0 counts one half), a bootstrap probability, not a p-value. PER "
-            "changes less in: the pairs with |Δ_PER| < |Δ_uniform| at the point estimate.",
+            "above 0; near 0 it would inflate every change). D counts a gain as much as a "
+            "loss; the harm-only D counts only the drops below the default: H_v, the mean over "
+            "the settings of max(0, -Δ_v(s)) (zero for a gain), and harm-only D = H_uniform - "
+            "H_PER, > 0 when the PER variant loses less than uniform when a setting moves. With "
+            "one pair left out: D (and the harm-only D) over all the other pairs, one row per "
+            "pair, which shows how much of D one pair makes. Brackets: 95% bootstrap CI; in each "
+            "resample the seeds of a task are drawn once for all its cells that ran the same "
+            "seeds, so the runs of one seed move together (they share the seed's environments "
+            "and initial weights; cells that ran other seeds draw on their own), and the scale "
+            "is recomputed. P(PER changes less), P(PER loses less): the fraction of those "
+            "resamples in which D > 0, the harm-only D > 0 (0 counts one half), a bootstrap "
+            "probability, not a p-value. PER changes less in: the pairs with |Δ_PER| < "
+            "|Δ_uniform| at the point estimate.",
             *d_parts_md,
             "## Claim 6: PER makes DDPG less sensitive to its hyperparameters",
             "The rule, per PER variant and metric, on D over all tasks: **supported** when D's "
             "95% CI lies above 0 (its low end > 0), **contradicted** when it lies below 0 (its "
-            "high end < 0), **not shown** otherwise.",
+            "high end < 0), **not shown** otherwise; the same rule on the harm-only D.",
             verdict_lines([overall for _, overall, _ in tables]),
             "## Runs",
             runs_section(study, not_used),
@@ -648,12 +755,15 @@ def markdown(study, command, reps, seed, not_used=""):
 # ---------------------------------------------------------------- sensitivity.png
 
 
-def figure(study, path, reps, seed):
+def figure(study, path, reps, seed, note=""):
     """Per task a row: the final return of each variant at the defaults and at each setting,
-    side by side (IQM, bars: 95% bootstrap CI), each variant's default level dotted."""
+    side by side (IQM, bars: 95% bootstrap CI), each variant's default level dotted; `note`
+    (caption: D over all tasks) under the title."""
     tasks = study.tasks
     width = max(len(setting_order(by_script)) for by_script in tasks.values())
     size = (max(7, 1.8 * width), 3.4 * len(tasks) + 0.6)
+    wrapped = [part for line in note.splitlines() for part in textwrap.wrap(line, 12 * size[0])]
+    size = (size[0], size[1] + 0.2 * len(wrapped))
     fig, axes = plt.subplots(len(tasks), 1, figsize=size, layout="constrained")
     for ax, (task, by_script) in zip(np.atleast_1d(axes), tasks.items()):
         settings = setting_order(by_script)
@@ -674,81 +784,43 @@ def figure(study, path, reps, seed):
     fig.suptitle(
         "Final return at the defaults and with one setting changed\n"
         "IQM across seeds, bars: 95% bootstrap CI; dotted: each variant's default"
+        + "".join(f"\n{line}" for line in ["Final return over all tasks:"] * bool(note) + wrapped),
+        fontsize=9 if note else None,
     )
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path)
 
 
 # ---------------------------------------------------------------- the command
 
 
-def parse_seeds(tokens):
-    """The seeds of --seeds (as the sweep takes them: "1-5", "1 3 5", "1-3 7") as a set;
-    ValueError naming the first token that is neither a seed nor a range."""
-    seeds = set()
-    for token in tokens:
-        match = re.fullmatch(r"(\d+)(?:-(\d+))?", token)
-        if not match or int(match[2] or match[1]) < int(match[1]):
-            raise ValueError(token)
-        seeds.update(range(int(match[1]), int(match[2] or match[1]) + 1))
-    return seeds
-
-
 def parse_args(argv):
-    """The command line."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folders", nargs="+", help="folders that hold run folders, at any depth")
-    parser.add_argument("--out", default="plots/sensitivity", help="folder for the outputs")
+    """The command line; bad input fails with one line. args.seeds: a set, or None for all."""
+    parser = cli.report_parser(__doc__.splitlines()[0], "sensitivity.md and sensitivity.png")
     parser.add_argument(
         "--seeds", nargs="+", help="the seeds to use: 1-5, or 1 3 5, or 1-3 7 (default: all)"
     )
     parser.add_argument("--env-ids", nargs="+", help="the tasks to use (default: all)")
-    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples per interval")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resamples")
-    return parser.parse_args(argv)
-
-
-def check_args(args):
-    """Bad input on the command line: fail with one line. Returns the seeds (None: all)."""
-    missing = [folder for folder in args.folders if not os.path.isdir(folder)]
-    if missing:
-        fail(f"no such folder: {missing[0]}")
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        fail(f"--out {args.out} is a file, not a folder")
-    if args.reps < 1:
-        fail(f"--reps must be at least 1, got {args.reps}")
-    try:
-        seeds = parse_seeds(args.seeds) if args.seeds is not None else None
-    except ValueError as error:
-        fail(f"--seeds: {error.args[0]!r} is neither a seed nor a range like 1-5")
-    if not find_run_dirs(args.folders):
-        fail(f"no run folders (env__script__seed__time/config.json) below {' '.join(args.folders)}")
-    return seeds
+    args = parser.parse_args(argv)
+    cli.check_report(args)
+    args.seeds = set(cli.parse_seeds(args.seeds)) if args.seeds is not None else None
+    return args
 
 
 def read_runs(folders, seeds, env_ids):
     """The usable runs of the chosen seeds and tasks, the refused runs, and a line on the runs
     not chosen ("" if none)."""
-    try:
-        equivalences = read_equivalences(EQUIVALENCES)
-    except EquivalenceError as error:
-        fail(f"{os.path.relpath(EQUIVALENCES)}: {error}")
-    runs, refused = usable_runs(folders, equivalences)
-    for path, reason in refused:
-        print(f"skip {path}: {reason}", file=sys.stderr)
-    if not runs:
-        fail(f"all {len(refused)} run folders were refused (reasons above)")
+    runs, refused = cli.usable(folders)
     absent = [env_id for env_id in env_ids or [] if env_id not in {run.env_id for run in runs}]
     if absent:
         tasks = ", ".join(sorted({run.env_id for run in runs}))
-        fail(f"--env-ids {absent[0]}: no usable runs (tasks: {tasks})")
+        cli.fail(f"--env-ids {absent[0]}: no usable runs (tasks: {tasks})")
     chosen = [
         run
         for run in runs
         if (seeds is None or run.seed in seeds) and (env_ids is None or run.env_id in env_ids)
     ]
     if not chosen:
-        fail("no usable run of the chosen --seeds and --env-ids")
+        cli.fail("no usable run of the chosen --seeds and --env-ids")
     left = len(runs) - len(chosen)
     not_used = (
         f"{left} usable runs of other seeds or tasks (--seeds, --env-ids) not used." if left else ""
@@ -756,34 +828,25 @@ def read_runs(folders, seeds, env_ids):
     return chosen, refused, not_used
 
 
-def main(argv=None):
+def main(argv):
     """Read, pool and classify the runs; write sensitivity.md and sensitivity.png."""
-    argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
-    seeds = check_args(args)
-    runs, refused, not_used = read_runs(args.folders, seeds, args.env_ids)
+    runs, refused, not_used = read_runs(args.folders, args.seeds, args.env_ids)
     study = build_study(runs)
     study.refused = refused + study.refused
     for task, script, setting, _, why in study.left_out:
         where = f"{task_name(task)}, {label(script)}" + (f", {setting}" if setting else "")
         print(f"leave out {where}: {why}", file=sys.stderr)
     if not study.tasks and study.default_only:
-        fail("no setting changed from a default point: every run is at the scripts' defaults")
+        cli.fail("no setting changed from a default point: every run is at the scripts' defaults")
     if not study.tasks:
-        fail("no configuration is the default point of its task (reasons above)")
+        cli.fail("no configuration is the default point of its task (reasons above)")
     for line in code_warnings(study.tasks):
         print(f"warning: other code than the default point: {line}", file=sys.stderr)
-    os.makedirs(args.out, exist_ok=True)
-    command = shlex.join(["python", "plots/sensitivity.py", *argv])
-    table = os.path.join(args.out, "sensitivity.md")
-    with open(table + ".part", "w") as f:  # renamed when whole: never a half-written table
-        f.write(markdown(study, command, args.reps, args.seed, not_used) + "\n")
-    os.replace(table + ".part", table)
-    print(f"wrote {table}")
+    cli.make_out(args.out)
+    command = cli.command_line("sensitivity", argv)
+    tables = d_tables(study, args.reps, args.seed)
+    text = markdown(study, command, args.reps, args.seed, not_used, tables)
+    cli.write_text(os.path.join(args.out, "sensitivity.md"), text + "\n")
     path = os.path.join(args.out, "sensitivity.png")
-    figure(study, path, args.reps, args.seed)
-    print(f"wrote {path}")
-
-
-if __name__ == "__main__":
-    main()
+    figure(study, path, args.reps, args.seed, caption([overall for _, overall, _ in tables]))

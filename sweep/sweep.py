@@ -1,11 +1,13 @@
 """Sweep runner: the training scripts over a grid of scripts x env ids x seeds, resumable.
 
-    python sweep/sweep.py --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
+    python -m sweep --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
         -- --eval-every 5000                    # the flags after -- go to every script as they are
-    python sweep/sweep.py --preset quick                         # 20 runs, about 20 min, analysed
-    python sweep/sweep.py --preset paper --workers 2 --commit    # the paper's grid: 105 runs
-    python sweep/sweep.py --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
-    python sweep/sweep.py --preset paper --submitit --partition cpu          # Slurm via submitit
+    python -m sweep --preset quick                         # 20 runs, about 20 min, analysed
+    python -m sweep --preset paper --workers 2 --commit    # the paper's grid: 105 runs
+    python -m sweep --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
+    python -m sweep --preset paper --submitit --partition cpu          # Slurm via submitit
+
+Run it from the repository's root: it reads run folders with the analysis's own code (plots/).
 
 `--help` lists the options and the presets; sweep/README.md explains them with examples.
 
@@ -32,15 +34,10 @@ With --hours H, a run starts only if the speed of the finished runs in DIR says 
 H hours: a run cut short starts again from scratch, so its time would be lost.
 """
 
-import argparse
-import ast
-import csv
 import dataclasses
 import hashlib
-import importlib.metadata
 import json
 import os
-import platform
 import re
 import shlex
 import shutil
@@ -57,61 +54,54 @@ import gymnasium as gym
 import submitit
 from tqdm import tqdm
 
-ROOT = Path(__file__).resolve().parent.parent  # the repository: the scripts live here
-SWEEP = Path(__file__).resolve()
-SCRIPTS = ["ddpg_uniform", "ddpg_per_proportional", "ddpg_per_rank"]
+from plots import cli
+from plots.provenance import ROOT, SCRIPTS, GitMissing, cpu_model, git, script_args, script_version
+from plots.run_folders import find_run_dirs, load_run, read_config, refusal, RunError, unusable
+
 RESERVED = ["env_id", "seed", "total_timesteps", "threads", "runs_dir"]  # flags the sweep sets
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 RUNNING = "_running"  # DIR/_running/<run>/: a run in progress, its log beside its run folder
 LOG = "sweep.log"  # the script's stdout and stderr
-PACKAGES = ["torch", "numpy", "numba", "gymnasium", "mujoco"]  # their versions go in provenance
+ASIDE = "_unreadable"  # DIR/_unreadable/: folders of a run's name whose config.json is unreadable
 PENDULUMS = ["InvertedPendulum-v5", "InvertedDoublePendulum-v5"]
 LOCOMOTION = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 # Tianshou's DDPG benchmark settings (examples/mujoco/mujoco_ddpg.py): 1e-3 for both networks,
 # tau 0.005, batch 256, buffer 1e6, no L2, Gaussian noise 0.1 max action (OU with theta 1 is
 # sigma N(0, 1) each step), 25,000 uniformly random actions before the first update.
+# fmt: off
 FIELD = [
-    "--buffer-size",
-    "1000000",
-    "--batch-size",
-    "256",
-    "--actor-lr",
-    "1e-3",
-    "--critic-lr",
-    "1e-3",
-    "--tau",
-    "0.005",
-    "--critic-l2",
-    "0",
-    "--ou-theta",
-    "1",
-    "--ou-sigma",
-    "0.1",
-    "--random-steps",
-    "25000",
-    "--learning-starts",
-    "25000",
+    "--buffer-size", "1000000", "--batch-size", "256", "--actor-lr", "1e-3", "--critic-lr", "1e-3",
+    "--tau", "0.005", "--critic-l2", "0", "--ou-theta", "1", "--ou-sigma", "0.1",
+    "--random-steps", "25000", "--learning-starts", "25000",
 ]
+# fmt: on
 
 
 def with_flags(base, changes):
-    """base's flags (name, value pairs) with the values of changes, and changes' other flags after."""
+    """base's flags (name, value pairs) with the values of changes, and changes' other flags
+    after."""
     pairs = dict(zip(base[::2], base[1::2]))
-    return [token for item in {**pairs, **dict(zip(changes[::2], changes[1::2]))}.items()
-            for token in item]  # fmt: skip
+    return [
+        token
+        for item in {**pairs, **dict(zip(changes[::2], changes[1::2]))}.items()
+        for token in item
+    ]
 
 
 # What makes the field runs differ from Tianshou's DDPG, one change at a time from the field
 # settings: Tianshou's networks whole, each of their three differences from ours, and no random
 # warm-up (the policy's own noisy actions before the first update, as in the paper's runs).
 NO_WARM_UP = ["--random-steps", "0"]
+# fmt: off
 CAUSES = [
-    ["--hidden-1", "256", "--hidden-2", "256", "--critic-action-layer", "1", "--output-init", "0.0625"],
+    ["--hidden-1", "256", "--hidden-2", "256", "--critic-action-layer", "1",
+     "--output-init", "0.0625"],
     ["--hidden-1", "256", "--hidden-2", "256"],
     ["--critic-action-layer", "1"],
     ["--output-init", "0.0577"],  # torch's default init of the 300-unit output layers: 1/sqrt(300)
     NO_WARM_UP,
-]  # fmt: skip
+]
+# fmt: on
 # The settings the sensitivity study varies, one at a time, from the paper's defaults.
 SENSITIVITY = [
     ["--buffer-size", "100000"],
@@ -123,6 +113,16 @@ SENSITIVITY = [
 # The one setting where rank-based PER beat uniform on both tasks of the sensitivity study, on
 # seeds 1-5: the replication preset tests it on seeds that played no part in finding it.
 LEAD = SENSITIVITY[1]
+# The quick preset's grid: on the committed runs, rank-based PER's episodes to the threshold over
+# uniform's has its interval below 1 in at least 95% of draws of 10 seeds (results/preset_power/),
+# and every one of them reached the threshold in under half this budget (results/paper/).
+QUICK = (
+    ["ddpg_uniform", "ddpg_per_rank"],
+    PENDULUMS[:1],
+    range(1, 11),
+    25_000,
+    ["--eval-every", "1000"],
+)
 
 
 @dataclass(frozen=True)
@@ -130,26 +130,28 @@ class Preset:
     help: str
     out: str  # the default --out, relative to the repository
     groups: list  # (scripts, env ids, seeds, total steps, pass-through flags), run in this order
-    analyze: bool = False  # analyse the runs when all are done (plots/analyze.py)
+    analyze: bool = False  # analyse the runs when all are done (python -m plots analyze)
+    result: tuple = ()  # (section of results.md, start of the rows) printed after the analysis
 
 
+# fmt: off
 PRESETS = {
-    "paper": Preset("Hou et al.'s five tasks at the paper's settings: 105 runs", "sweep/runs", [
+    "paper": Preset("Hou et al.'s five tasks at the paper's settings", "sweep/paper", [
         (SCRIPTS, PENDULUMS, range(1, 11), 50_000, ["--eval-every", "1000"]),
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),
-    "quick": Preset("uniform against rank-based PER on InvertedDoublePendulum-v5, 10 seeds of "
-                    "25,000 steps: 20 runs, about 20 minutes on 2 cores", "runs/quick", [
-        (["ddpg_uniform", "ddpg_per_rank"], PENDULUMS[1:], range(1, 11), 25_000,
-         ["--eval-every", "1000"]),
-    ], analyze=True),
-    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings: 45 runs",
+    "quick": Preset(f"uniform against rank-based PER on {QUICK[1][0]}, {len(QUICK[2])} seeds of "
+                    f"{QUICK[3]:,} steps, about 20 minutes on 2 cores, then the analysis, which "
+                    "prints rank-based PER's episodes to the threshold over uniform's",
+                    "runs/quick", [QUICK], analyze=True,
+                    result=("The paper's measures", f"| {QUICK[1][0]} | PER, rank-based |")),
+    "field": Preset("the three locomotion tasks at Tianshou's DDPG settings",
                     "sweep/field", [
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, FIELD + ["--eval-every", "5000"]),
     ]),
     "cause": Preset("the field settings with one change each towards Tianshou's DDPG, on "
-                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps: "
-                    "33 runs", "sweep/cause", [
+                    "Walker2d-v5 and Hopper-v5, and no warm-up on HalfCheetah-v5, 100,000 steps",
+                    "sweep/cause", [
         *[(["ddpg_uniform"], LOCOMOTION[1::-1], [seed], 100_000,
            with_flags(FIELD, change) + ["--eval-every", "5000"])
           for seed in range(1, 4) for change in CAUSES],  # seed 1 of every change first
@@ -157,12 +159,13 @@ PRESETS = {
         (["ddpg_uniform"], LOCOMOTION[2:], range(1, 4), 100_000,
          with_flags(FIELD, NO_WARM_UP) + ["--eval-every", "5000"]),
     ]),
-    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2: 15 runs",
+    "no-l2": Preset("HalfCheetah-v5 at the paper's settings without the critic's L2",
                     "sweep/no_l2", [
-        (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000, ["--critic-l2", "0", "--eval-every", "5000"]),
+        (SCRIPTS, LOCOMOTION[2:], range(1, 6), 300_000,
+         ["--critic-l2", "0", "--eval-every", "5000"]),
     ]),
     "sensitivity": Preset("one setting at a time from the paper's, on InvertedDoublePendulum-v5 "
-                          "and Hopper-v5: 165 runs", "sweep/sensitivity", [
+                          "and Hopper-v5", "sweep/sensitivity", [
         (SCRIPTS, ["Hopper-v5"], range(1, 6), 100_000, ["--eval-every", "5000"]),
         *[(SCRIPTS, env_ids, range(1, 6), steps, setting + ["--eval-every", every])
           for setting in SENSITIVITY
@@ -170,13 +173,28 @@ PRESETS = {
                                         (["Hopper-v5"], 100_000, "5000")]],
     ]),
     "replication": Preset("rank-based PER against uniform at --critic-lr 1e-4, the sensitivity "
-                          "study's one lead, on new seeds (6-10): 20 runs", "sweep/replication", [
+                          "study's one lead, on new seeds (6-10)", "sweep/replication", [
         (["ddpg_uniform", "ddpg_per_rank"], env_ids, range(6, 11), steps,
          LEAD + ["--eval-every", every])
         for env_ids, steps, every in [(PENDULUMS[1:], 50_000, "1000"),
                                       (["Hopper-v5"], 100_000, "5000")]
     ]),
-}  # fmt: skip
+    # the same runs as --env-ids Hopper-v5 Walker2d-v5 --seeds 6-10 --total-timesteps 300000
+    # -- --eval-every 5000, so either command resumes the other's
+    "ten-seeds": Preset("seeds 6-10 of the paper's grid on Hopper-v5 and Walker2d-v5, to make "
+                        "ten seeds with sweep/paper", "sweep/seeds_6-10", [
+        (SCRIPTS, LOCOMOTION[:2], range(6, 11), 300_000, ["--eval-every", "5000"]),
+    ]),
+    "walker2d-1m": Preset("Walker2d-v5 at the paper's settings for 1,000,000 steps, evaluated "
+                          "every 10,000: uniform and rank-based PER, then proportional",
+                          "sweep/walker2d_1m", [
+        (["ddpg_uniform", "ddpg_per_rank"], LOCOMOTION[1:2], range(1, 6), 1_000_000,
+         ["--eval-every", "10000"]),
+        (["ddpg_per_proportional"], LOCOMOTION[1:2], range(1, 6), 1_000_000,
+         ["--eval-every", "10000"]),
+    ]),
+}
+# fmt: on
 
 
 @dataclass(frozen=True)
@@ -189,7 +207,9 @@ class Run:
 
     @property
     def name(self):
-        """The start of the script's run folder name: {env_id}__{script}__{seed}."""
+        """The start of the script's run folder name: {env_id}__{script}__{seed}. The scripts
+        join it to --runs-dir as a path, so a namespaced id (ns/Name-v0) puts the run folder
+        one level down, in ns/."""
         return f"{self.env_id}__{self.script}__{self.seed}"
 
     @property
@@ -202,7 +222,8 @@ class Run:
     @property
     def key(self):
         """The name of the run's folder under DIR/_running/: its name and a hash of its flags."""
-        return f"{self.name}__{hashlib.sha1(json.dumps(self.args).encode()).hexdigest()[:10]}"
+        digest = hashlib.sha1(json.dumps(self.args).encode()).hexdigest()[:10]
+        return f"{self.name.replace('/', '-')}__{digest}"
 
 
 @dataclass
@@ -233,17 +254,6 @@ def preset_runs(name, scripts=None):
     """A preset's runs, group by group; with scripts, only theirs."""
     runs = [run for group in PRESETS[name].groups for run in expand(*group)]
     return [run for run in runs if scripts is None or run.script in scripts]
-
-
-def parse_seeds(tokens):
-    """[1, 2, 3, 7] from ["1-3", "7"]."""
-    seeds = []
-    for token in tokens:
-        match = re.fullmatch(r"(\d+)(?:-(\d+))?", token)
-        if not match or (match[2] and int(match[2]) < int(match[1])):
-            bad_input(f"--seeds: {token!r} is neither a seed nor a range like 1-10")
-        seeds += range(int(match[1]), int(match[2] or match[1]) + 1)
-    return seeds
 
 
 def flag_tokens(args):
@@ -278,26 +288,23 @@ def flag_values(args):
 
 
 def bad_input(message):
-    """One line on stderr and exit code 2, like the scripts."""
-    print(f"sweep.py: error: {message}", file=sys.stderr)
-    sys.exit(2)
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    def error(self, message):  # argparse would print the whole usage first
-        bad_input(message)
+    """One line on stderr and exit code 2 (cli.fail, as the sweep)."""
+    cli.PROG = "sweep"
+    cli.fail(message)
 
 
 def parse_args(argv):
     """The options and the runs they ask for; exits with code 2 on bad input."""
     cut = argv.index("--") if "--" in argv else len(argv)
     own, extra = argv[:cut], argv[cut + 1 :]
-    parser = ArgumentParser(description=__doc__.split("\n\n")[0], epilog="See sweep/README.md.")
+    cli.PROG = "sweep"
+    parser = cli.Parser(description=__doc__.split("\n\n")[0], epilog="See sweep/README.md.")
     add = parser.add_argument
     # fmt: off
     add("--preset", choices=PRESETS, metavar="NAME",
         help="a whole grid instead of --env-ids, --seeds, --total-timesteps and the flags after "
-             "--: " + "; ".join(f"{name}: {preset.help}" for name, preset in PRESETS.items()))
+             "--: " + "; ".join(f"{name}: {preset.help}: {len(preset_runs(name))} runs"
+                                for name, preset in PRESETS.items()))
     add("--scripts", nargs="+", choices=SCRIPTS, metavar="SCRIPT",
         help="of ddpg_uniform, ddpg_per_proportional, ddpg_per_rank (default: all three; with "
              "--preset, the preset's runs of these scripts)")
@@ -329,8 +336,10 @@ def parse_args(argv):
         bad_input(f"--out {args.out}: not a folder")
     grid = [args.env_ids, args.seeds, args.total_timesteps]
     if args.preset and (any(option is not None for option in grid) or extra):
-        bad_input("--preset sets the grid: drop --env-ids, --seeds, --total-timesteps "
-                  "and the flags after --")  # fmt: skip
+        bad_input(
+            "--preset sets the grid: drop --env-ids, --seeds, --total-timesteps "
+            "and the flags after --"
+        )
     if not args.preset and None in grid:
         bad_input("give --env-ids, --seeds and --total-timesteps, or --preset NAME")
     if args.workers < 1 or args.timeout_min < 1:
@@ -354,7 +363,7 @@ def parse_args(argv):
         if name in given:
             bad_input(f"--{name.replace('_', '-')} is set by the sweep, not after --")
     scripts = args.scripts or SCRIPTS
-    runs = expand(scripts, args.env_ids, parse_seeds(args.seeds), args.total_timesteps, extra)
+    runs = expand(scripts, args.env_ids, cli.parse_seeds(args.seeds), args.total_timesteps, extra)
     if len(set(runs)) < len(runs):
         bad_input("the grid names a run twice (a script, env id or seed given twice)")
     return args, checked(runs)
@@ -370,16 +379,8 @@ def checked(runs):
 
 
 def script_fields(script):
-    """{flag name: type name} of the script's Args, read from its source (no import)."""
-    tree = ast.parse((ROOT / f"{script}.py").read_text())
-    args = next(
-        node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"
-    )
-    return {
-        node.target.id: ast.unparse(node.annotation)
-        for node in args.body
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-    }
+    """{flag name: type name} of the script's Args (provenance.script_args)."""
+    return {name: kind for name, (kind, _) in script_args(script).items()}
 
 
 def flag_error(tokens, fields):
@@ -404,25 +405,26 @@ def flag_error(tokens, fields):
 
 
 def one_run_command(run, args):
-    """The shell command that runs just this run through the sweep runner (resume and all)."""
-    command = [sys.executable, str(SWEEP), "--out", str(args.out), "--scripts", run.script]
+    """The shell command that runs just this run through the sweep runner (resume and all),
+    from the repository's root."""
+    command = [sys.executable, "-m", "sweep", "--out", str(args.out), "--scripts", run.script]
     command += ["--env-ids", run.env_id, "--seeds", str(run.seed)]
     command += ["--total-timesteps", str(run.total_timesteps)]
     command += ["--commit"] if args.commit else []
     command += ["--allow-dirty"] if args.allow_dirty else []
-    return shlex.join(command + (["--", *run.extra] if run.extra else []))
+    command += ["--", *run.extra] if run.extra else []
+    return f"cd {shlex.quote(str(ROOT))} && {shlex.join(command)}"
 
 
 # ------------------------------------------------------------------- the runs on disk
 
 
-def read_config(folder):
-    """The run's config.json as a dict, or None."""
+def config_of(folder):
+    """The run's config.json as a dict, or None where it is missing or broken."""
     try:
-        config = json.loads((folder / "config.json").read_text())
-    except (OSError, ValueError):
+        return read_config(str(folder))
+    except (OSError, ValueError, RunError):
         return None
-    return config if isinstance(config, dict) else None
 
 
 def same_run(config, run):
@@ -448,91 +450,53 @@ def same_value(value, text):
         return False
 
 
-def unfinished(folder):
-    """None if the run folder's eval.csv has reached the run's last step; else why not, starting
-    with "unfinished" for a run cut short and naming the fault of a corrupt one."""
-    config = read_config(folder)
-    if config is None:
-        return "corrupt: config.json is missing or not a JSON object"
-    total = config.get("total_timesteps")
-    if type(total) is not int:
-        return f"corrupt: config.json's total_timesteps is {total!r}, not a whole number"
-    try:
-        with open(folder / "eval.csv", newline="") as f:
-            reader = csv.DictReader(f)
-            rows = list(reader)
-    except (OSError, UnicodeDecodeError, csv.Error) as error:
-        return f"corrupt: eval.csv cannot be read ({error})"
-    if "global_step" not in (reader.fieldnames or []):
-        return "corrupt: eval.csv has no global_step column"
-    if not rows:
-        return "unfinished: eval.csv has no evaluation yet"
-    last = rows[-1]
-    if any(value in (None, "") for value in last.values()):
-        return f"corrupt: eval.csv's last row is incomplete ({','.join(v or '' for v in last.values())})"  # fmt: skip
-    if not re.fullmatch(r"\d+", last["global_step"]):
-        return f"corrupt: eval.csv's last global_step is {last['global_step']!r}, not a step"
-    if int(last["global_step"]) != total:
-        return f"unfinished: eval.csv reaches step {last['global_step']} of {total}"
-    return None
-
-
 def finished(folder):
-    """Whether the run folder's eval.csv has reached the run's last step."""
-    return unfinished(folder) is None
+    """Whether the run folder is a whole run (run_folders.unusable, provenance aside)."""
+    return unusable(str(folder), allow_dirty=True) is None
 
 
-def dirty(config):
-    """Whether a run ran a text with uncommitted changes (a run without that record: unknown)."""
-    provenance = config.get("provenance", {})
-    return provenance.get("script_dirty") is not False or bool(provenance.get("dirty"))
+def named_like(out, run):
+    """The folders in out named as the run's script names its run folders."""
+    where = (out / run.name).parent
+    prefix = Path(run.name).name + "__"
+    return sorted(f for f in where.iterdir() if f.name.startswith(prefix)) if where.is_dir() else []
 
 
 def attempts(out, run):
     """The run folders in out that belong to this run, finished or not."""
-    if not out.is_dir():
-        return []
-    folders = [
-        folder for folder in sorted(out.iterdir()) if folder.name.startswith(run.name + "__")
-    ]
-    return [folder for folder in folders if same_run(read_config(folder) or {}, run)]
+    return [folder for folder in named_like(out, run) if same_run(config_of(folder) or {}, run)]
 
 
-def counts_as_done(folder, allow_dirty):
-    """Whether a finished folder is done for a sweep: a dirty run only with --allow-dirty."""
-    return finished(folder) and (allow_dirty or not dirty(read_config(folder)))
+def unreadable(out, run):
+    """The folders named like the run whose config.json is missing or broken: whose run they
+    are cannot be told, so they are moved aside (ASIDE) when the run starts again."""
+    return [folder for folder in named_like(out, run) if config_of(folder) is None]
 
 
 def done_folder(out, run, allow_dirty=False):
-    """The finished run folder of this run in out, or None."""
-    return next((f for f in attempts(out, run) if counts_as_done(f, allow_dirty)), None)
-
-
-def last_sps(folder):
-    """A run's steps per second from its start to its last episode (the scripts log it in
-    progress.csv, evaluations included), or None."""
-    try:
-        with open(folder / "progress.csv") as f:
-            rows = list(csv.DictReader(f))
-        return float(rows[-1]["sps"])
-    except (OSError, IndexError, KeyError, TypeError, ValueError):
-        return None
+    """The done run folder of this run in out, or None: one the analysis would use
+    (run_folders.unusable; a run with uncommitted changes only with --allow-dirty)."""
+    return next((f for f in attempts(out, run) if unusable(str(f), allow_dirty) is None), None)
 
 
 def add_speed(speeds, folder):
-    """Add a finished run's steps per second to speeds ({(env id, CPU model): [sps, ...]})."""
-    config = read_config(folder)
-    if config and "provenance" in config and finished(folder) and (sps := last_sps(folder)):
-        provenance = config["provenance"]
-        cpu = provenance.get("cpu") if isinstance(provenance, dict) else None
-        speeds.setdefault((config.get("env_id"), cpu), []).append(sps)
+    """Add a finished run's steps per second to speeds ({(env id, CPU model): [sps, ...]}): the
+    last sps of its progress.csv, which counts from its start, evaluations included."""
+    try:
+        run = load_run(str(folder))
+    except RunError:
+        return
+    if isinstance(run.provenance, dict) and refusal(run, allow_dirty=True) is None:
+        speeds.setdefault((run.env_id, run.provenance.get("cpu")), []).append(
+            run.progress["sps"][-1]
+        )
 
 
 def finished_speeds(out):
     """{(env id, CPU model): the steps per second of such finished runs in out}: read once per
     sweep."""
     speeds = {}
-    for folder in sorted(out.iterdir()) if out.is_dir() else []:
+    for folder in find_run_dirs([str(out)])[0] if out.is_dir() else []:
         add_speed(speeds, folder)
     return speeds
 
@@ -556,83 +520,6 @@ def expected_seconds(run, speeds):
 
 
 # ------------------------------------------------------------------------------ git
-
-
-def git(cwd, *args):
-    """git in cwd, retried while another process holds one of git's locks (the index, a ref,
-    HEAD: others commit here too, and a Slurm array commits from many nodes at once)."""
-    for attempt in range(10):
-        proc = subprocess.run(["git", "-C", str(cwd), *args], capture_output=True, text=True)
-        if proc.returncode == 0 or ".lock" not in proc.stderr:
-            break
-        time.sleep(0.5 * (attempt + 1))
-    return proc
-
-
-def git_output(*args):
-    """The output of a git command in the repository, or None if it failed."""
-    proc = git(ROOT, *args)
-    return proc.stdout.strip() if proc.returncode == 0 else None
-
-
-def project_files(script):
-    """The repository's files that a run of the script reads: the script and every module of
-    the repository it imports, and theirs in turn (sumtree.py for the PER scripts)."""
-    files, todo = set(), [f"{script}.py"]
-    while todo:
-        name = todo.pop()
-        if name in files:
-            continue
-        files.add(name)
-        for node in ast.walk(ast.parse((ROOT / name).read_text())):
-            if isinstance(node, ast.Import):
-                modules = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                modules = [node.module]
-            else:
-                continue
-            todo += [f"{m}.py" for m in modules if (ROOT / f"{m}.py").is_file()]
-    return sorted(files)
-
-
-def machine():
-    """The versions of python and the packages a run uses, and the CPU model: a run reproduces
-    on the same machine with the same versions only (another CPU rounds differently)."""
-    versions = {"python": platform.python_version()}
-    for name in PACKAGES:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = None
-    return {"versions": versions, "cpu": cpu_model()}
-
-
-def cpu_model():
-    """This machine's CPU model, as /proc/cpuinfo names it where there is one."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-        return next(line.split(":", 1)[1].strip() for line in lines if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
-
-
-def script_version(script):
-    """Which text of the script and of the files it imports a run about to start reads: the
-    commit, each file's blob hash, the files whose blob differs from the commit's (uncommitted
-    changes, or not committed), and the machine."""
-    files = project_files(script)
-    blobs = {name: git_output("hash-object", name) for name in files}
-    changed = [
-        name for name in files
-        if blobs[name] is None or blobs[name] != git_output("rev-parse", f"HEAD:./{name}")
-    ]  # fmt: skip
-    return {
-        "git_commit": git_output("rev-parse", "HEAD"),
-        "script_blob": blobs[f"{script}.py"],
-        "script_dirty": f"{script}.py" in changed,
-        "files": blobs,
-        "dirty": changed,
-    } | machine()
 
 
 def commit_run(folder):
@@ -667,8 +554,9 @@ def holder_gone(holder, path):
     if not isinstance(holder, dict):  # unreadable: half-written, or long dead if it is old
         return time.time() - path.stat().st_mtime > 60
     if holder.get("slurm_job") and holder.get("host") != socket.gethostname():
-        proc = subprocess.run(["squeue", "-h", "-j", str(holder["slurm_job"])],
-                              capture_output=True, text=True)  # fmt: skip
+        proc = subprocess.run(
+            ["squeue", "-h", "-j", str(holder["slurm_job"])], capture_output=True, text=True
+        )
         return proc.returncode == 0 and not proc.stdout.strip()
     if holder.get("host") != socket.gethostname():
         return False  # another machine's process: nothing here can tell
@@ -686,7 +574,11 @@ def take_lock(out, run):
     a lock whose process has ended is taken over. Raises Held if another process holds it."""
     path = lock_path(out, run)
     path.parent.mkdir(parents=True, exist_ok=True)
-    me = {"host": socket.gethostname(), "pid": os.getpid(), "slurm_job": os.environ.get("SLURM_JOB_ID")}  # fmt: skip
+    me = {
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "slurm_job": os.environ.get("SLURM_JOB_ID"),
+    }
     for _ in range(3):
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
@@ -703,8 +595,10 @@ def take_lock(out, run):
             who = (
                 f"{holder.get('host')} pid {holder.get('pid')}" if isinstance(holder, dict) else "?"
             )
-            raise Held(f"{who} holds {path} (another sweep is running this run; if none is, "
-                       "remove that file)") from None  # fmt: skip
+            raise Held(
+                f"{who} holds {path} (another sweep is running this run; if none is, "
+                "remove that file)"
+            ) from None
         with os.fdopen(fd, "w") as f:
             json.dump(me, f)
         return path
@@ -737,9 +631,21 @@ class Launch:
     lock: Path
 
 
+def clear_attempts(out, run, allow_dirty):
+    """Remove every attempt at the run that is not done (describe_attempts has named them), and
+    move aside the folders of its name whose config.json cannot be read."""
+    for folder in attempts(out, run):
+        if unusable(str(folder), allow_dirty) is not None:
+            shutil.rmtree(folder)
+    for folder in unreadable(out, run):
+        aside = out / ASIDE / folder.relative_to(out)
+        aside.parent.mkdir(parents=True, exist_ok=True)
+        folder.rename(free_name(aside.parent, aside.name))
+
+
 def start(run, out, allow_dirty=False):
-    """Start a run that is not done, after removing every attempt at it that is unfinished (or
-    dirty, for a sweep without --allow-dirty). Raises Held or Refused instead of starting."""
+    """Start a run that is not done, after clearing the earlier attempts at it
+    (clear_attempts). Raises Held or Refused instead of starting."""
     provenance = script_version(run.script) | {"args": run.args}  # the text about to be read
     if provenance["dirty"] and not allow_dirty:
         raise Refused(f"not started: uncommitted changes in {', '.join(provenance['dirty'])}")
@@ -749,9 +655,7 @@ def start(run, out, allow_dirty=False):
         # this one since, and released its lock.
         if done := done_folder(out, run, allow_dirty):
             raise Held(f"finished meanwhile by another sweep: {done}")
-        for folder in attempts(out, run):
-            if not counts_as_done(folder, allow_dirty):
-                shutil.rmtree(folder)
+        clear_attempts(out, run, allow_dirty)
         staging = out / RUNNING / run.key
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir(parents=True)
@@ -759,7 +663,9 @@ def start(run, out, allow_dirty=False):
         command = [sys.executable, script, *run.args, "--runs-dir", str(staging)]
         with open(staging / LOG, "w") as log:
             env = os.environ | THREAD_ENV
-            proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)  # fmt: skip
+            proc = subprocess.Popen(
+                command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env
+            )
     except BaseException:
         release_lock(lock)
         raise
@@ -778,23 +684,26 @@ def settle(launch, commit):
     """What finish does while it holds the run's lock."""
     code = launch.proc.wait()
     result = Result(launch.run, shlex.join(launch.command), launch.staging / LOG)
-    folders = [path for path in launch.staging.iterdir() if path.is_dir()]
+    folders = [Path(path) for path in find_run_dirs([str(launch.staging)])[0]]
     if code != 0 or len(folders) != 1:
         error = f"exit code {code}" if code else f"{len(folders)} run folders, not 1"
         return dataclasses.replace(result, error=error)
     folder, out = folders[0], launch.staging.parent.parent
-    config = read_config(folder)
-    config["runs_dir"] = str(out)  # where the folder is about to move
+    if reason := unusable(str(folder), allow_dirty=True):
+        return dataclasses.replace(result, error=f"not a whole run: {reason}")
+    config = config_of(folder)
+    config["runs_dir"] = os.path.relpath(out, ROOT)  # where the folder is about to move
     config["provenance"] = launch.provenance
-    if not (same_run(config, launch.run) and finished(folder)):
-        error = "no final evaluation, or config.json lacks a flag as given"
-        return dataclasses.replace(result, error=error)
+    if not same_run(config, launch.run):
+        return dataclasses.replace(result, error="config.json lacks a flag as given")
     # Only finished runs get provenance, so that no analysis pools a run left in _running/.
     (folder / "config.json").write_text(json.dumps(config, indent=2))
     os.replace(launch.staging / LOG, folder / LOG)
-    final = free_name(out, folder.name)
+    relative = folder.relative_to(launch.staging)  # ns/Name-v0__... for a namespaced id
+    final = free_name((out / relative).parent, relative.name)
+    final.parent.mkdir(parents=True, exist_ok=True)
     folder.rename(final)
-    launch.staging.rmdir()
+    shutil.rmtree(launch.staging)
     commit_error = commit_run(final) if commit else None
     return dataclasses.replace(result, log=final / LOG, folder=final, commit_error=commit_error)
 
@@ -843,8 +752,10 @@ def run_local(runs, out, workers, commit, report, deadline=None, note=print, all
                 if seconds and time.time() + seconds > deadline:
                     if not later:  # the others that do not fit are counted in the summary
                         left = max(deadline - time.time(), 0)
-                        note(f"not started: {run.name}: about {seconds / 60:.0f} min, "
-                             f"{left / 60:.0f} min left; the summary counts any others")  # fmt: skip
+                        note(
+                            f"not started: {run.name}: about {seconds / 60:.0f} min, "
+                            f"{left / 60:.0f} min left; the summary counts any others"
+                        )
                     later.append(run)
                     continue
                 try:
@@ -879,7 +790,9 @@ def run_submitit(runs, args, report):
         **slurm,
     )
     n = len(runs)
-    jobs = executor.map_array(run_one, runs, [args.out] * n, [args.commit] * n, [args.allow_dirty] * n)  # fmt: skip
+    jobs = executor.map_array(
+        run_one, runs, [args.out] * n, [args.commit] * n, [args.allow_dirty] * n
+    )
     pending = list(zip(jobs, runs))
     try:
         while pending:
@@ -890,7 +803,9 @@ def run_submitit(runs, args, report):
                     report(job.result())
                 except Exception as error:  # the job itself failed: killed, timed out, no python
                     lines = str(error).strip().splitlines() or ["?"]
-                    report(Result(run, one_run_command(run, args), job.paths.stderr, error=lines[-1]))  # fmt: skip
+                    report(
+                        Result(run, one_run_command(run, args), job.paths.stderr, error=lines[-1])
+                    )
     except KeyboardInterrupt:
         cancel(job for job, _ in pending)
         raise
@@ -906,9 +821,12 @@ def cancel(jobs):
         except Exception:  # the scheduler refused or is unreachable
             left.append(str(job.job_id))
     if cancelled:
-        print(f"sweep.py: cancelled {len(cancelled)} jobs: {' '.join(cancelled)}", file=sys.stderr)
+        print(f"sweep: cancelled {len(cancelled)} jobs: {' '.join(cancelled)}", file=sys.stderr)
     if left:
-        print(f"sweep.py: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}", file=sys.stderr)  # fmt: skip
+        print(
+            f"sweep: could not cancel {len(left)} jobs; cancel them with: scancel {' '.join(left)}",
+            file=sys.stderr,
+        )
 
 
 def log_tail(path, lines=15):
@@ -933,16 +851,18 @@ def uncommitted_files(runs):
 
 
 def describe_attempts(out, runs, allow_dirty):
-    """A line for each folder of these runs that will not count as done: corrupt, or dirty."""
+    """A line for each folder of these runs that is not done, with the reason, and for each
+    folder of their names whose config.json cannot be read: what the runs' starts clear."""
     lines = []
     for run in runs:
         for folder in attempts(out, run):
-            reason = unfinished(folder)
-            if reason and not reason.startswith("unfinished"):
-                lines.append(f"not done: {folder}: {reason}; the run starts again")
-            elif not reason and dirty(read_config(folder)) and not allow_dirty:
-                lines.append(f"not done: {folder}: it ran with uncommitted changes "
-                             "(--allow-dirty counts it); the run starts again")  # fmt: skip
+            if reason := unusable(str(folder), allow_dirty):
+                lines.append(f"not done: {folder}: {reason}; removed when the run starts again")
+        for folder in unreadable(out, run):
+            lines.append(
+                f"not done: {folder}: config.json is missing or broken; moved to "
+                f"{out / ASIDE} when the run starts again"
+            )
     return lines
 
 
@@ -963,8 +883,10 @@ def sweep(runs, args):
     done = [folder for folder in found.values() if folder]
     pending = [run for run, folder in found.items() if not folder]
     if pending and not args.allow_dirty and (changed := uncommitted_files(pending)):
-        bad_input(f"uncommitted changes in {', '.join(changed)}: commit them first, or pass "
-                  "--allow-dirty (no analysis pools such runs)")  # fmt: skip
+        bad_input(
+            f"uncommitted changes in {', '.join(changed)}: commit them first, or pass "
+            "--allow-dirty (no analysis pools such runs)"
+        )
     print(f"{len(runs)} runs: {len(done)} done already, {len(pending)} to run, in {args.out}")
     for line in describe_attempts(args.out, pending, args.allow_dirty):
         print(line, file=sys.stderr)
@@ -984,21 +906,32 @@ def sweep(runs, args):
         run_submitit(pending, args, report)
     else:
         deadline = time.time() + args.hours * 3600 if args.hours else None
-        later = run_local(pending, args.out, args.workers, args.commit, report, deadline,
-                          note=lambda line: bar.write(line, file=sys.stderr),
-                          allow_dirty=args.allow_dirty)  # fmt: skip
+        later = run_local(
+            pending,
+            args.out,
+            args.workers,
+            args.commit,
+            report,
+            deadline,
+            note=lambda line: bar.write(line, file=sys.stderr),
+            allow_dirty=args.allow_dirty,
+        )
     bar.close()
     failed = [result for result in results if result.error]
     skipped = [result for result in results if result.skipped]
     uncommitted += [(r.folder, r.commit_error) for r in results if r.commit_error]
     ran = len(results) - len(failed) - len(skipped)
-    print(f"{ran} runs finished, {len(failed)} failed"
-          + (f", {len(skipped)} skipped (another sweep's)" if skipped else ""))  # fmt: skip
+    print(
+        f"{ran} runs finished, {len(failed)} failed"
+        + (f", {len(skipped)} skipped (another sweep's)" if skipped else "")
+    )
     if later:
         tasks = Counter(run.env_id for run in later)
         counts = ", ".join(f"{env_id} {n}" for env_id, n in tasks.items())
-        print(f"{len(later)} runs not started ({counts}): they would end after --hours "
-              f"{args.hours:g}; run the same command again to do them")  # fmt: skip
+        print(
+            f"{len(later)} runs not started ({counts}): they would end after --hours "
+            f"{args.hours:g}; run the same command again to do them"
+        )
     for result in failed:
         print(f"  failed: {result.run.name}: {result.error}")
         print(f"    command: {result.command}\n    log: {result.log}")
@@ -1023,23 +956,38 @@ def main(argv=None):
     if args.print_commands:
         return print_commands(runs, args)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # `kill` stops the runs too
+    cli.make_out(str(args.out))
     try:
         code = sweep(runs, args)
     except KeyboardInterrupt:
-        print("sweep.py: interrupted; run the same command again to resume", file=sys.stderr)
+        print("sweep: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    except GitMissing as error:
+        bad_input(f"{error}: the sweep records which commit each run ran")
+    except OSError as error:  # a full disk, a folder made read-only meanwhile
+        cli.fail(f"cannot write in {args.out}: {error.strerror or error}", code=1)
     if code == 0 and args.preset and PRESETS[args.preset].analyze and not args.submitit:
-        return analyze(args.out)
+        code = analyze(args.out)
+        if code == 0 and PRESETS[args.preset].result:
+            code = show_result(args.out / "_analysis" / "results.md", *PRESETS[args.preset].result)
     return code
 
 
 def analyze(out):
     """Draw the figures and tables of the runs in out, into out/_analysis/."""
-    command = [sys.executable, str(ROOT / "plots" / "analyze.py"), str(out)]
-    command += ["--out", str(out / "_analysis")]
+    command = [sys.executable, "-m", "plots", "analyze", str(out), "--out", str(out / "_analysis")]
     print(f"analysing: {shlex.join(command)}", flush=True)
-    return subprocess.run(command).returncode
+    return subprocess.run(command, cwd=ROOT).returncode
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def show_result(results, section, start):
+    """Print the heading and the rows starting with `start` of one table of results.md; 0, or 1
+    (with one line on stderr) where results.md has no such table."""
+    text = results.read_text().split(f"\n## {section}\n", 1)[-1].split("\n## ", 1)[0]
+    table = [line for line in text.splitlines() if line.startswith("|")]
+    rows = [line for line in table[1:] if line.startswith(start)]
+    if not rows:
+        print(f"sweep: {results} has no row {start} under {section!r}", file=sys.stderr)
+        return 1
+    print(f"{section} ({results}):", table[0], *rows, sep="\n")
+    return 0

@@ -14,19 +14,18 @@ import numpy as np
 import pytest
 import scipy.stats
 
-PLOTS = pathlib.Path(__file__).resolve().parent.parent / "plots"
-sys.path.insert(0, str(PLOTS))
-
-import analyze  # noqa: E402
-import per_sampling  # noqa: E402
-from estimators import (  # noqa: E402
+from plots import analyze, measures, per_sampling
+from plots.estimators import (
     average_probability_of_improvement,
     iqm,
     pooled_iqm,
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from run_folders import pool_runs  # noqa: E402
+from plots.run_folders import pool_runs
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+PLOTS = REPO / "plots"
 
 ENV = "InvertedPendulum-v5"  # threshold 900
 TOTAL, EVAL_EVERY, EPISODE = 5000, 1000, 100  # 5 evaluations, 50 episodes of 100 steps
@@ -89,10 +88,10 @@ def test_bootstrap_of_two_values_by_hand():
 
 
 def test_every_table_writes_an_interval_in_one_format():
-    assert analyze.cell((4833.72, 1053.8, 12000.0), digits=1) == "4,833.7 [1,053.8, 12,000.0]"
-    assert analyze.cell((0.5, 0.25, 0.75), digits=2) == "0.50 [0.25, 0.75]"
-    assert analyze.cell((1234.0, np.nan, np.nan)) == "1,234 (no CI: 1 seed)"
-    assert analyze.cell(None) == "n/a"
+    assert measures.cell((4833.72, 1053.8, 12000.0), digits=1) == "4,833.7 [1,053.8, 12,000.0]"
+    assert measures.cell((0.5, 0.25, 0.75), digits=2) == "0.50 [0.25, 0.75]"
+    assert measures.cell((1234.0, np.nan, np.nan)) == "1,234 (no CI: 1 seed)"
+    assert measures.cell(None) == "n/a"
 
 
 def test_bootstrap_is_stratified_over_tasks():
@@ -196,7 +195,7 @@ def table_row(markdown, heading, label):
 def test_run_records_are_known_exactly(sweep):
     pools, refused = pool_runs([sweep])
     assert refused == []
-    records = analyze.records_by_task(pools)[ENV]
+    records = measures.records_by_task(pools)[ENV]
     proportional = records["ddpg_per_proportional"][0]
     assert proportional["final"] == pytest.approx(2500 / 3)  # mean of 500, 1000, 1000
     assert proportional["auc"] == 700.0
@@ -211,7 +210,7 @@ def test_run_records_are_known_exactly(sweep):
 
 def test_results_table_on_known_runs(sweep):
     pools, refused = pool_runs([sweep])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     heading = f"### {ENV}"
     uniform = table_row(markdown, heading, "uniform")
     assert uniform[1:4] == ["3", "200 [100, 300]", "200 [100, 300]"]
@@ -260,7 +259,7 @@ def test_results_table_on_known_runs(sweep):
 
 def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
     pools, refused = pool_runs([sweep])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     section = markdown.split("## Each run", 1)[1].split("## Thresholds", 1)[0]
     assert sum(line.startswith(f"| {ENV} |") for line in section.splitlines()) == 9
     # final, best, AUC, drop; the first evaluation at 900: step 2000, episode 20; largest |Q|;
@@ -275,10 +274,10 @@ def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
 
 def test_largest_skips_empty_cells_and_runs_that_do_not_log_the_column():
     run = types.SimpleNamespace(progress={"q_value": np.array([np.nan, 3.0, -7.0, 5.0])})
-    assert analyze.largest(run, "q_value") == 7.0  # the magnitude: a critic can run away below 0
-    assert np.isnan(analyze.largest(run, "qf_loss"))  # not logged
+    assert measures.largest(run, "q_value") == 7.0  # the magnitude: a critic can run away below 0
+    assert np.isnan(measures.largest(run, "qf_loss"))  # not logged
     run.progress["q_value"] = np.array([np.nan, np.nan])  # logged, but no update yet
-    assert np.isnan(analyze.largest(run, "q_value"))
+    assert np.isnan(measures.largest(run, "q_value"))
 
 
 def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
@@ -299,7 +298,7 @@ def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
             make_run(root, "ddpg_per_proportional", seed, per, env_id=env_id)
     pools, refused = pool_runs([root])
     heading = "## Probability"
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 3)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0, 3)
     assert "| all tasks |" not in markdown
     row = table_row(markdown, heading, "all 2 tasks with 3+ seeds")
     assert row[1:4] == ["PER, proportional", "7, 7", "0.50 [0.50, 0.50]"]
@@ -308,17 +307,17 @@ def test_all_tasks_row_averages_only_the_tasks_with_enough_seeds(tmp_path):
     walker = table_row(markdown, "### Walker2d-v5", "uniform")  # the same in the task's table
     assert walker[1:3] == ["1", "100 (no CI: 1 seed)"]
     assert table_row(markdown, "### Walker2d-v5", "PER, proportional")[2] == "1,200 [1,100, 1,300]"
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 1)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0, 1)
     assert table_row(markdown, heading, "all tasks")[2:4] == ["10, 8", "0.67 [0.67, 0.67]"]
     # With only one task left to average (Hopper) there is no row over tasks at all.
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0, 4)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0, 4)
     assert "| all " not in markdown
 
 
 def test_paper_measures_on_known_runs(sweep):
     make_run(sweep, "ddpg_uniform", 4, [0.0, 250.0, 800.0, 50.0, 0.0])  # mean: 350 at 3000
     pools, refused = pool_runs([sweep])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 200, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     heading = "## The paper's measures"
     # Max average return: the mean across seeds (not the IQM), its first maximum, 10 episodes
     # finished per 1000 steps; episodes in the run: 50 of 100 steps. No uniform seed reaches
@@ -343,7 +342,7 @@ def test_episode_ratio_interval_resamples_both_variants(tmp_path):
         make_run(root, "ddpg_per_rank", seed, returns)  # 20 and 10 episodes to 900
         make_run(root, "ddpg_uniform", seed, [0.0] * (2 + seed) + [1000.0] * (3 - seed))
     pools, _ = pool_runs([root])  # uniform: 40 and 50 episodes
-    markdown = analyze.results_markdown(analyze.in_order(pools), [], "cmd", 2000, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), [], "cmd", 2000, 0)
     ratio = table_row(markdown, "## The paper's measures", f"{ENV} | PER, rank-based")[-1]
     # 15 / 45 at the point; a resample's ratio lies between 10 / 50 and 20 / 40.
     assert ratio.startswith("0.33 [") and ratio != "0.33 [0.33, 0.33]"
@@ -377,7 +376,7 @@ def test_episode_ratio_says_what_it_is_where_runs_never_reached_the_threshold(
     reach_runs(root, "ddpg_per_rank", per)
     reach_runs(root, "ddpg_uniform", uniform)
     pools, refused = pool_runs([root])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 500, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 500, 0)
     assert table_row(markdown, "## The paper's measures", f"{ENV} | PER, rank-based")[-1] == ratio
 
 
@@ -385,7 +384,7 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
     root = str(tmp_path)
     reach_runs(root, "ddpg_uniform", [1, 2, 4, None])  # at steps 1000, 2000, 4000, never
     pools, refused = pool_runs([root])
-    pools = analyze.in_order(pools)
+    pools = measures.in_order(pools)
     markdown = analyze.results_markdown(pools, refused, "cmd", 2000, 0)
     # By 1250, 2500, 3750 and 5000 steps: 1, 2, 2 and 3 of the 4 runs; the run that never
     # reached it does not count at the end, though its budget is 5000 steps. The intervals
@@ -397,7 +396,7 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
         "0.50 [0.00, 1.00]",
         "0.75 [0.25, 1.00]",
     ]
-    threshold, curves = analyze.reach_curves(pools, analyze.records_by_task(pools))[ENV]
+    threshold, curves = analyze.reach_curves(pools, measures.records_by_task(pools))[ENV]
     steps, reached = curves["ddpg_uniform"]
     assert threshold == 900
     np.testing.assert_array_equal(steps, [0, 1000, 2000, 3000, 4000, 5000])
@@ -406,13 +405,13 @@ def test_reached_table_and_curves_count_the_runs_that_reached_the_threshold_by_t
 
 def test_the_readme_points_to_the_thresholds_instead_of_copying_them():
     readme = (PLOTS / "README.md").read_text()
-    assert "`THRESHOLDS` in `plots/analyze.py`" in readme
-    for env_id in analyze.THRESHOLDS:
+    assert "`THRESHOLDS` in `plots/measures.py`" in readme
+    for env_id in measures.THRESHOLDS:
         assert f"| {env_id} |" not in readme
 
 
 def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
-    assert analyze.flag_warnings(analyze.in_order(pool_runs([sweep])[0])) == []
+    assert analyze.flag_warnings(measures.in_order(pool_runs([sweep])[0])) == []
     root = str(tmp_path / "mixed")
     for seed in (1, 2):
         make_run(root, "ddpg_uniform", seed, [1.0] * 5, gamma=0.99)
@@ -420,8 +419,8 @@ def test_variants_run_with_different_flags_are_flagged(sweep, tmp_path):
     pools, refused = pool_runs([root])
     warning = f"{ENV}: the variants ran with different flags: gamma uniform=0.99, "
     warning += "PER, rank-based=0.9"
-    assert analyze.flag_warnings(analyze.in_order(pools)) == [warning]  # alpha: PER's own
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    assert analyze.flag_warnings(measures.in_order(pools)) == [warning]  # alpha: PER's own
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert f"**Not like for like.** {warning}" in markdown
     result = analyze_command(root, "--out", str(tmp_path / "out"))
     assert result.returncode == 0 and result.stderr.splitlines() == [f"warning: {warning}"]
@@ -488,8 +487,8 @@ def test_pooling_breaks_a_tie_by_the_newest_run_and_keeps_one_run_a_seed(tmp_pat
 
 
 def analyze_command(*args):
-    command = [sys.executable, str(PLOTS / "analyze.py"), *args, "--reps", "100"]
-    return subprocess.run(command, capture_output=True, text=True, timeout=60)
+    command = [sys.executable, "-m", "plots", "analyze", *args, "--reps", "100"]
+    return subprocess.run(command, capture_output=True, text=True, timeout=60, cwd=REPO)
 
 
 def test_command_writes_the_table_and_figures_and_names_refused_runs(sweep, tmp_path):
@@ -529,7 +528,7 @@ def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
     result = analyze_command(*args, "--out", str(tmp_path / "out"))
     lines = result.stderr.splitlines()
     assert result.returncode == 2
-    assert lines[-1].startswith("error: ") and "Traceback" not in result.stderr
+    assert lines[-1].startswith("plots analyze: error: ") and "Traceback" not in result.stderr
     assert len(lines) == (2 if case == "all refused" else 1)  # the refused run is named first
     assert not (tmp_path / "out").exists()
 
@@ -545,3 +544,56 @@ def test_rank_probabilities_and_weights_follow_the_formulas():
     weights = per_sampling.importance_weights(p, 0.5)
     ranks = np.arange(1, n + 1)
     np.testing.assert_allclose(weights, (ranks / n) ** (0.7 * 0.5))  # (k / N)^(αβ)
+
+
+def test_the_stratified_bootstrap_is_scipys_with_each_task_a_sample():
+    # scipy.stats.bootstrap, given every task of every sample as a sample of its own and the
+    # percentile method, draws the same resamples from the same generator: the same interval
+    # (to the rounding of its quantile, which it computes otherwise than numpy's percentile).
+    rng = np.random.default_rng(5)
+    per = [rng.normal(size=5), rng.normal(size=7), rng.normal(size=10)]
+    uniform = [rng.normal(size=6), rng.normal(size=5), rng.normal(size=10)]
+    for statistic, samples in [
+        (pooled_iqm, [per]),
+        (average_probability_of_improvement, [per, uniform]),
+    ]:
+        sizes = np.cumsum([len(tasks) for tasks in samples])[:-1]
+
+        def regrouped(*tasks, axis, statistic=statistic, sizes=sizes):
+            groups = np.split(np.arange(len(tasks)), sizes)
+            return statistic(*([tasks[i] for i in g] for g in groups), axis=axis % tasks[0].ndim)
+
+        ours = stratified_bootstrap_ci(statistic, *samples, reps=500, seed=3)
+        flat = [task for tasks in samples for task in tasks]
+        rng = np.random.default_rng(3)
+        scipys = scipy.stats.bootstrap(
+            flat, regrouped, n_resamples=500, axis=0, method="percentile", rng=rng
+        ).confidence_interval
+        assert ours[1] == pytest.approx(scipys.low, abs=1e-12)
+        assert ours[2] == pytest.approx(scipys.high, abs=1e-12)
+
+
+def test_the_committed_results_regenerate():
+    # The regeneration command on three of the studies: every file it writes equals the
+    # committed one, byte for byte, the "Made by" command of a table apart.
+    command = [sys.executable, "-m", "plots", "all", "--check"]
+    command += ["--only", "paper", "learning_check", "quick_example"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.splitlines()[-1].endswith("; all equal")
+
+
+@pytest.mark.parametrize(
+    "command, line",
+    [
+        (["plots", "nope"], "plots: error: no command 'nope': one of analyze, anchor,"),
+        (["plots", "analyze", "--reps"], "plots analyze: error: argument --reps: expected one"),
+        (["sweep.equivalence", "no-such-commit"], "sweep.equivalence: error: no-such-commit is"),
+    ],
+)
+def test_the_commands_speak_with_one_error_line(command, line):
+    done = subprocess.run(
+        [sys.executable, "-m", *command], capture_output=True, text=True, cwd=REPO, timeout=60
+    )
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.count("\n") == 1 and done.stderr.startswith(line), done.stderr

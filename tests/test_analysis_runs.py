@@ -8,7 +8,7 @@ import os
 import pathlib
 
 import pytest
-from test_analysis import (  # first: it puts plots/ on sys.path
+from test_analysis import (
     ENV,
     PROPORTIONAL,
     RANK,
@@ -20,8 +20,7 @@ from test_analysis import (  # first: it puts plots/ on sys.path
     write_csv,
 )
 
-import analyze
-import run_folders
+from plots import analyze, cli, measures, run_folders
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -78,7 +77,7 @@ def test_a_run_with_a_cell_that_is_not_a_finite_number_is_refused(
     assert refusals(root) == {os.path.basename(run): reason}
     # The run is out of the numbers: PER's 3 runs beat uniform's on the AUC in every pair.
     pools, refused = run_folders.pool_runs([root])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert table_row(markdown, "## Probability", ENV)[2:5] == ["3, 3"] + ["1.00 [1.00, 1.00]"] * 2
     assert f"- `{os.path.basename(run)}`: {reason}" in markdown
 
@@ -194,7 +193,7 @@ def test_runs_of_versions_recorded_as_equivalent_are_pooled(tmp_path):
     assert {json.dumps(run.files, sort_keys=True) for run in runs} == {
         json.dumps({"ddpg_per_rank.py": OLD, "sumtree.py": TREE}, sort_keys=True)
     }
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert f"| {ENV} | PER, rank-based | 1, 2, 3 | {NEW[:12]}, {OLD[:12]} |" in markdown
 
 
@@ -291,12 +290,14 @@ def test_the_command_exits_2_on_an_unreadable_equivalence_file(tmp_path, monkeyp
     make_run(root, "ddpg_uniform", 1, [1.0] * 5)
     bad = tmp_path / "equivalent_versions.json"
     bad.write_text("{not json")
-    monkeypatch.setattr(analyze, "EQUIVALENCES", bad)
+    monkeypatch.setattr(cli, "EQUIVALENCES", bad)
     with pytest.raises(SystemExit) as exit:
         analyze.main([root, "--out", str(tmp_path / "out"), "--reps", "10"])
     assert exit.value.code == 2
     (line,) = capsys.readouterr().err.splitlines()
-    assert line.startswith(f"error: {os.path.relpath(bad)}: unreadable (JSONDecodeError")
+    assert line.split(": error: ", 1)[1].startswith(
+        f"{os.path.relpath(bad)}: unreadable (JSONDecodeError"
+    )
     assert not (tmp_path / "out").exists()
 
 
@@ -310,14 +311,14 @@ def test_pooled_runs_on_other_package_versions_or_cpus_get_one_line(tmp_path):
         edit_config(run, provenance=provenance | machine)
     pools, refused = run_folders.pool_runs([root])
     assert refused == []
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     line = "Pooled runs that ran on different package versions or CPUs: "
     line += f"{ENV} PER, rank-based (torch 2.12.0, 2.13.0)."
     assert markdown.splitlines().count(line) == 1
     legacy = str(tmp_path / "legacy")
     old_runs(legacy)  # the committed runs record neither: nothing to say
     pools, refused = run_folders.pool_runs([legacy])
-    markdown = analyze.results_markdown(analyze.in_order(pools), refused, "cmd", 100, 0)
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
     assert "package versions" not in markdown
 
 
@@ -335,7 +336,7 @@ def test_runs_without_provenance_are_analysed_and_marked(tmp_path):
     assert f"wrote {out / 'results.md'}" in result.stdout.splitlines()
     warning = (
         f"The runs of {ENV} uniform, {ENV} PER, rank-based carry no provenance (no record of "
-        "the code they ran: they were not made by sweep/sweep.py); they are never pooled with "
+        "the code they ran: they were not made by the sweep, python -m sweep); they are never pooled with "
         "runs that have one"
     )
     assert result.stderr.splitlines() == [f"warning: {warning}"]
@@ -378,7 +379,7 @@ def test_a_single_run_of_a_task_without_a_threshold_gives_its_curves_and_numbers
 
 def test_every_committed_run_has_provenance_without_uncommitted_changes():
     # So the committed analysis refuses no run for its provenance, and marks none as without.
-    configs = sorted((REPO / "sweep" / "runs").glob("*/config.json"))
+    configs = sorted((REPO / "sweep" / "paper").glob("*/config.json"))
     assert len(configs) >= 105
     for path in configs:
         provenance = json.loads(path.read_text()).get("provenance")
@@ -424,3 +425,92 @@ def test_flag_option_writes_flags_as_on_the_command_line():
     assert flag_option("output_init", 0.0577) == "--output-init 0.0577"
     assert flag_option("buffer_size", 100000) == "--buffer-size 100000"
     assert flag_option("cuda", True) == "--cuda" and flag_option("cuda", False) == "--no-cuda"
+
+
+# ---------------------------------------------------------------- logs the analysis must not guess at
+
+
+def rewrite_steps(path, name, steps):
+    """Give a run's log other global_step values, row by row (the rest of each row kept)."""
+    with open(os.path.join(path, name), newline="") as f:
+        header, *rows = list(csv.reader(f))
+    rows = [[str(step), *row[1:]] for step, row in zip(steps, rows)]
+    write_csv(os.path.join(path, name), {h: [r[i] for r in rows] for i, h in enumerate(header)})
+
+
+@pytest.mark.parametrize(
+    "name, steps, reason",
+    [
+        ("eval.csv", [1000, 2000, 2000, 4000, 5000], "eval.csv: steps not strictly increasing"),
+        ("eval.csv", [1000, 3000, 2000, 4000, 5000], "eval.csv: steps not strictly increasing"),
+        ("eval.csv", [1000, 2000, 3000, 4000, 6000], "eval.csv: step 6000 passes total_timesteps"),
+        ("progress.csv", [100, 300, 200], "progress.csv: steps not strictly increasing"),
+    ],
+)
+def test_logs_out_of_order_repeated_or_past_the_budget_are_refused(tmp_path, name, steps, reason):
+    # One extra or misplaced row moves every statistic: the run is refused, by name and reason.
+    root = str(tmp_path / "runs")
+    bad = make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+    make_run(root, "ddpg_uniform", 2, [1.0] * 5)
+    rewrite_steps(bad, name, steps)
+    assert refusals(root)[os.path.basename(bad)].startswith(reason)
+    assert run_folders.unusable(bad).startswith(reason)  # the sweep's test of done, the same
+
+
+def test_every_run_like_folder_that_is_skipped_is_named(tmp_path):
+    root = tmp_path / "runs"
+    make_run(str(root), "ddpg_uniform", 1, [1.0] * 5)
+    bare = root / f"{ENV}__ddpg_uniform__2__1002"
+    bare.mkdir()  # a run folder without config.json
+    odd = root / "copy of a run"
+    odd.mkdir()
+    (odd / "eval.csv").write_text("global_step,eval_return_mean\n")
+    result = analyze_command(str(root), "--out", str(tmp_path / "out"))
+    assert result.returncode == 0, result.stderr
+    assert f"skip {bare}: a run folder without config.json" in result.stderr.splitlines()
+    named = f"skip {odd}: holds eval.csv but is not named env__script__seed__time"
+    assert named in result.stderr.splitlines()
+    table = (tmp_path / "out" / "results.md").read_text()
+    assert f"- `{bare.name}`: a run folder without config.json" in table
+
+
+def test_a_missing_replay_counts_file_is_refused_where_the_run_logs_the_diagnostics(tmp_path):
+    root = str(tmp_path / "runs")
+    path = make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+    os.remove(os.path.join(path, "replay_counts.csv"))
+    assert refusals(root)[os.path.basename(path)].startswith("replay_counts.csv is missing")
+
+
+def test_the_analysis_does_not_depend_on_runs_dir(tmp_path):
+    # runs_dir records where a run was written (an absolute path of another machine, in older
+    # runs): two copies of the same runs that differ in it give the same table.
+    tables = []
+    for runs_dir in ["/home/someone/else", "sweep/paper"]:
+        root = tmp_path / runs_dir.replace("/", "_")
+        for seed in (1, 2):
+            make_run(str(root), "ddpg_uniform", seed, [1.0, 2.0, 3.0, 4.0, 5.0 * seed])
+            make_run(str(root), "ddpg_per_rank", seed, [2.0] * 5)
+        for config in root.glob("*/config.json"):
+            content = json.loads(config.read_text())
+            config.write_text(json.dumps(content | {"runs_dir": runs_dir}))
+        assert analyze_command(str(root), "--out", str(tmp_path / "out")).returncode == 0
+        text = (tmp_path / "out" / "results.md").read_text()
+        tables.append(text.split("\n", 4)[4])  # all but the heading and the Made-by line
+    assert tables[0] == tables[1]
+
+
+def test_an_out_that_cannot_be_written_or_fills_up_is_one_line(tmp_path):
+    root = str(tmp_path / "runs")
+    make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+    (tmp_path / "file").write_text("")
+    below_a_file = analyze_command(root, "--out", str(tmp_path / "file" / "out"))
+    assert below_a_file.returncode == 2 and "Traceback" not in below_a_file.stderr
+    assert below_a_file.stderr.splitlines()[-1].endswith("/file/out: Not a directory")
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "results.md.part").symlink_to("/dev/full")  # every write to it: no space left
+    filled = analyze_command(root, "--out", str(full))
+    assert filled.returncode == 1 and "Traceback" not in filled.stderr
+    last = filled.stderr.splitlines()[-1]
+    assert last.endswith(f"cannot write {full / 'results.md'}: No space left on device")
+    assert not (full / "results.md").exists() and not (full / "results.md.part").exists()
