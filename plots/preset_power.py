@@ -113,10 +113,13 @@ def fraction_shown(measure, per, uniform, sets, null, side, reps, seed):
     if not sets:
         return None
     hits = [
-        shown(interval(measure, [per[s] for s in set_], [uniform[s] for s in set_], reps, seed),
-              null, side)
+        shown(
+            interval(measure, [per[s] for s in set_], [uniform[s] for s in set_], reps, seed),
+            null,
+            side,
+        )
         for set_ in sets
-    ]  # fmt: skip
+    ]
     return float(np.mean(hits))
 
 
@@ -139,8 +142,9 @@ def power_rows(pools, steps_list, draws, reps, seed):
                 for key, name, null, _ in MEASURES:
                     if key == "episodes" and env_id not in THRESHOLDS:
                         continue
-                    full = interval(key, [per[s] for s in seeds], [uniform[s] for s in seeds],
-                                    reps, seed)  # fmt: skip
+                    full = interval(
+                        key, [per[s] for s in seeds], [uniform[s] for s in seeds], reps, seed
+                    )
                     side = 1 if full is not None and full[0] > null else -1
                     fractions = {}
                     for k, (subsets, drawn) in sets.items():
@@ -175,8 +179,10 @@ def table(rows):
     columns = ["task", "steps", "PER variant", "measure", "all seeds [95% CI]"]
     columns += [f"subsets of {k}" for k in sizes[:-1]]
     columns += [f"draws of {k}" for k in sizes]
-    lines = ["| " + " | ".join(columns) + " |", "|---|---:|---|---|---" + "|---:" * (
-        2 * len(sizes) - 1) + "|"]  # fmt: skip
+    lines = [
+        "| " + " | ".join(columns) + " |",
+        "|---|---:|---|---|---" + "|---:" * (2 * len(sizes) - 1) + "|",
+    ]
     for cells, fractions in rows:
         cells = cells + [percent(fractions.get(("subsets", k))) for k in sizes[:-1]]
         cells += [percent(fractions.get(("draws", k))) for k in sizes]
