@@ -52,7 +52,6 @@ def write_run(folder, env_id, seed, episodes, actors):
         log.write({"global_step": (i + 1) * EVERY, "eval_return_mean": returns.mean(),
                    "eval_return_std": returns.std(), "eval_return_min": returns.min(),
                    "eval_return_max": returns.max()})  # fmt: skip
-    log.file.close()
     eval_env.close()
     return folder
 
