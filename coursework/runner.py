@@ -12,6 +12,7 @@ module, and getattr / call / getitem / len / deepcopy on anything it holds (by h
 
 import copy
 import importlib
+import itertools
 import os
 import runpy
 import sys
@@ -28,6 +29,7 @@ LOOP_VALUES = (
 )  # fmt: skip
 RUN_FILES = ("config.json", "progress.csv", "eval.csv", "replay_counts.csv")
 MESSAGE = 300  # characters of an error's message that are sent back
+RUNS = itertools.count()  # numbers the runs' folders, work/0, work/1, ...
 
 
 class Held:
@@ -148,8 +150,11 @@ def run(script, argv):
     script = os.path.abspath(script)
     if os.path.exists("tiny_env.py"):
         importlib.import_module("tiny_env")  # registers the environments the checks run on
-    os.makedirs("work", exist_ok=True)
-    os.chdir("work")
+    # A fresh folder for every run: the files sent back are this run's, never an earlier one's
+    # whose run folder sorts after it (runs_dir/{env_id}__{script}__{seed}__{time}).
+    home, work = os.getcwd(), os.path.join("work", str(next(RUNS)))
+    os.makedirs(work)
+    os.chdir(work)
     sys.argv = [script, *argv]
     tqdm.tqdm = RecordingBar
     RecordingBar.last = None
@@ -159,10 +164,10 @@ def run(script, argv):
     except BaseException as caught:  # the submission's code may raise anything, exit included
         error = crash(caught, script)
     finally:
-        os.chdir("..")
+        os.chdir(home)
     bar = RecordingBar.last
     files = {}
-    runs = os.path.join("work", "runs")
+    runs = os.path.join(work, "runs")
     for folder in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
         for name in RUN_FILES:
             path = os.path.join(runs, folder, name)

@@ -354,6 +354,27 @@ def test_one_seeded_mistake_per_part_fails_that_part_naming_the_formula(made, tm
     assert not by_part(results[1])[7].identical
 
 
+def test_an_honest_part_passes_on_a_drawn_configuration_whose_run_folder_sorts_first():
+    # The submission's process runs the script on the handout's seed (3) and on the drawn one;
+    # with seed 140891 the drawn run's folder sorts before the handout's, so a grader that sent
+    # back the last folder's files compared this run's steps with the other run's progress.csv.
+    drawn = {
+        "--seed": "140891", "--ou-theta": "0.371", "--ou-sigma": "0.901", "--gamma": "0.858",
+        "--tau": "0.027", "--actor-lr": "0.0033", "--critic-lr": "0.0024", "--alpha": "0.690",
+        "--beta0": "0.284", "--eps": "0.0270",
+    }  # fmt: skip
+    assert f"{drawn['--seed']}__" < f"{handout_flag('--seed')}__", "test design: sorts first"
+    loss = "            qf_loss = torch.mean(td_error * td_error * weights)"  # the reference's
+    outcome = run_tests(RANK, with_part(RANK, reference_text(RANK), 7, loss), [7], drawn=drawn)
+    assert outcome.passed and outcome.drawn, (outcome.details, outcome.drawn_details)
+
+
+def handout_flag(flag):
+    """The value test_formulas.py's ARGS give flag."""
+    text = (REPO / "tests" / "test_formulas.py").read_text(encoding="utf-8")
+    return re.search(rf'"{re.escape(flag)}", "([^"]*)"', text).group(1)
+
+
 # ----------------------------------------------------------------- Gradescope, JSON, a class
 
 
