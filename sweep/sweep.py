@@ -2,7 +2,7 @@
 
     python -m sweep --env-ids Hopper-v5 --seeds 1-5 --total-timesteps 300000 \\
         -- --eval-every 5000                    # the flags after -- go to every script as they are
-    python -m sweep --preset quick                         # 20 runs, about 20 min, analysed
+    python -m sweep --preset quick                         # 20 runs, about 27 min, analysed
     python -m sweep --preset paper --workers 2 --commit    # the paper's grid: 105 runs
     python -m sweep --preset paper --print-commands > commands.txt    # GNU parallel, sbatch
     python -m sweep --preset paper --submitit --partition cpu          # Slurm via submitit
@@ -141,7 +141,7 @@ PRESETS = {
         (SCRIPTS, LOCOMOTION, range(1, 6), 300_000, ["--eval-every", "5000"]),
     ]),
     "quick": Preset(f"uniform against rank-based PER on {QUICK[1][0]}, {len(QUICK[2])} seeds of "
-                    f"{QUICK[3]:,} steps, about 20 minutes on 2 cores, then the analysis, which "
+                    f"{QUICK[3]:,} steps, about 27 minutes on 2 cores, then the analysis, which "
                     "prints rank-based PER's episodes to the threshold over uniform's",
                     "runs/quick", [QUICK], analyze=True,
                     result=("The paper's measures", f"| {QUICK[1][0]} | PER, rank-based |")),
