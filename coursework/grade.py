@@ -186,8 +186,6 @@ def cached(folder):
 
 
 WARM_UP = """
-import sys
-sys.path.insert(0, ".")
 import numpy as np, sumtree
 rng = np.random.default_rng(0)
 for dtype in (np.float32, np.float64):
@@ -195,7 +193,7 @@ for dtype in (np.float32, np.float64):
     tree.update(np.arange(4), np.ones(4, dtype=dtype))
     tree.update(1, 2.0)
     tree.find(np.array([0.5])); tree.sample(3, rng); tree[np.arange(2)]
-    ranked = sumtree.RankedPriorities(8, 0.7)
+    ranked = sumtree.RankedPriorities(8, 0.7, rebuild_every=2)  # so that it rebuilds too
     ranked.update(np.arange(4), np.arange(1, 5).astype(dtype))
     ranked.update(1, 2.0)
     ranked.sample(3, rng); ranked.probabilities(); ranked[np.arange(2)]
@@ -212,7 +210,7 @@ def compile_sumtree(text, folder):
         os.utime(path, (STAMP, STAMP))
         try:
             subprocess.run(
-                [sys.executable, "-I", "-c", WARM_UP], cwd=scratch, capture_output=True,
+                [sys.executable, "-E", "-s", "-c", WARM_UP], cwd=scratch, capture_output=True,
                 timeout=300, env={"PATH": os.defpath, "HOME": scratch, "OMP_NUM_THREADS": "1"},
             )  # fmt: skip
         except subprocess.TimeoutExpired:

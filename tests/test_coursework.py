@@ -583,3 +583,19 @@ def test_the_guide_states_the_limits_the_code_sets():
     )
     for words in said:
         assert words in " ".join(guide.split()), words
+
+
+def test_the_grader_compiles_every_loop_of_the_reference_sumtree(tmp_path, monkeypatch):
+    """The warm-up that fills the grader's numba cache imports sumtree from its scratch folder
+    and calls every compiled loop: a warm-up that no longer finds the module, or misses a loop,
+    would only make every grading slower, so this checks what it leaves."""
+    from coursework import grade
+
+    monkeypatch.setattr(grade, "CACHE", tmp_path / "cache")
+    text = (REPO / SUMTREE).read_text(encoding="utf-8")
+    files = grade.compiled_sumtree(text)
+    loops = set(re.findall(r"@numba\.njit\(cache=True\)\ndef (\w+)", text))
+    assert loops, "no compiled loop found in sumtree.py"
+    for kind in ("nbi", "nbc"):
+        built = {name.split(".")[1].rsplit("-", 1)[0] for name in files if name.endswith(kind)}
+        assert built == loops, (kind, sorted(loops - built))

@@ -34,10 +34,9 @@ import pytest
 import torch
 from scipy import stats
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # for tiny_env
-import faulty_envs  # noqa: E402  (the environments that break the scripts' rules)
-import tiny_env  # noqa: E402  (registers TinyChain-v0)
-from stepper import run_in_process  # noqa: E402
+import faulty_envs  # the environments that break the scripts' rules (tests/ is on sys.path)
+import tiny_env  # registers TinyChain-v0
+from stepper import run_in_process
 
 REPO = Path(__file__).resolve().parent.parent
 UNIFORM = "ddpg_uniform"
@@ -242,11 +241,15 @@ def run_scripts_forked(jobs, timeout=300):
     }
 
 
-def run_python(code, cwd, timeout=120):
+def run_python(code, cwd, timeout=120, path=None):
+    """`python -c code` in cwd; path, if given, goes first on PYTHONPATH."""
+    env = subprocess_env()
+    if path:
+        env["PYTHONPATH"] = os.pathsep.join([str(path), env["PYTHONPATH"]])
     proc = subprocess.run(
         [sys.executable, "-c", code],
         cwd=cwd,
-        env=subprocess_env(),
+        env=env,
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -331,8 +334,7 @@ def import_results(tmp_path_factory):
     folders = {s: tmp_path_factory.mktemp(f"import-{s}") for s in SCRIPTS}
 
     def job(script):
-        code = f"import sys; sys.path.insert(0, {str(REPO)!r}); import {script}"
-        return folders[script], run_python(code, folders[script])
+        return folders[script], run_python(f"import {script}", folders[script], path=REPO)
 
     return run_all({s: (lambda s=s: job(s)) for s in SCRIPTS})
 
