@@ -19,11 +19,15 @@ Three measurements, all in this one run, so that their ratios share the machine'
    batch, update its priorities. Its cost above uniform's, added to uniform's measured time per
    step, gives the projected PER / uniform ratio at a full buffer.
 
+The floor and the full-buffer timings import the scripts' own Actor, QNetwork and ReplayBuffer:
+they are what is timed, not borrowed helpers.
+
 With --baseline REV, the three scripts (and sumtree.py) as they were at git revision REV run in
 every round too, in the same rotation, so that a change's cost is measured in the same run as the
 change: each script's SPS now / at REV, and PER / uniform at REV, medians of the rounds' ratios.
 """
 
+import copy
 import csv
 import glob
 import importlib
@@ -95,7 +99,7 @@ def floor_step_time(batch_size, threads, steps=1000):
     ddpg = importlib.import_module("ddpg_uniform")
     actor = ddpg.Actor(OBS_DIM, -np.ones(ACTION_DIM), np.ones(ACTION_DIM))
     qf = ddpg.QNetwork(OBS_DIM, ACTION_DIM)
-    actor_target, qf_target = ddpg.copy.deepcopy(actor), ddpg.copy.deepcopy(qf)
+    actor_target, qf_target = copy.deepcopy(actor), copy.deepcopy(qf)
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=1e-4, fused=True)
     qf_optimizer = torch.optim.Adam(qf.parameters(), lr=1e-3, weight_decay=0.02, fused=True)
     obs, next_obs = torch.randn(batch_size, OBS_DIM), torch.randn(batch_size, OBS_DIM)
