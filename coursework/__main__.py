@@ -156,7 +156,9 @@ def grade(args):
             finally:
                 grader.close()
         except Exception as error:  # whatever happens, Gradescope gets a results.json
-            results = batch.failed_files(f"the grader could not grade this submission ({type(error).__name__})")  # fmt: skip
+            results = batch.failed_files(
+                f"the grader could not grade this submission ({type(error).__name__})"
+            )
             protected = []
         write_results(root, results, protected)
         print("\n".join(line for r in results for line in report_lines(r)))
@@ -181,10 +183,13 @@ def main(argv=None):
     grade_parser.add_argument("files", nargs="*", help="ddpg_per_rank*.py, ... or sumtree*.py")
     grade_parser.add_argument("--json", action="store_true", help="print the results as JSON")
     grade_parser.add_argument(
-        "--gradescope", nargs="?", const="", metavar="ROOT",
+        "--gradescope",
+        nargs="?",
+        const="",
+        metavar="ROOT",
         help="grade ROOT/submission into ROOT/results/results.json "
         "(ROOT: $AUTOGRADER_ROOT, else /autograder)",
-    )  # fmt: skip
+    )
     grade_parser.add_argument(
         "--class", dest="cls", metavar="DIR", help="grade each student's subfolder of DIR"
     )

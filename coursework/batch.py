@@ -105,7 +105,9 @@ def csv_row(student, results):
 def grade_class(folder, csv_path, out=print):
     """Grade every student's subfolder of folder into csv_path, STUDENTS_AT_A_TIME at once,
     each running one hybrid at a time. Returns {student: [FileResult, ...]}."""
-    students = sorted(p for p in Path(folder).iterdir() if p.is_dir() and not p.name.startswith("."))  # fmt: skip
+    students = sorted(
+        p for p in Path(folder).iterdir() if p.is_dir() and not p.name.startswith(".")
+    )
     if not students:
         raise BadFile(f"{folder}: no student folders in it")
     graders = {student.name: Grader(workers=1) for student in students}
@@ -116,7 +118,9 @@ def grade_class(folder, csv_path, out=print):
             try:
                 results[name] = future.result()
             except Exception as error:  # one student's grading fails: the others still count
-                results[name] = failed_files(f"the grader could not grade this folder ({type(error).__name__})")  # fmt: skip
+                results[name] = failed_files(
+                    f"the grader could not grade this folder ({type(error).__name__})"
+                )
     for grader in graders.values():
         grader.close()
     columns = csv_columns(next(iter(results.values())))

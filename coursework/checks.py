@@ -50,7 +50,9 @@ def buffer_promises(module, number):
             if not hasattr(rb, name):
                 raise Broken(f"self.{name} is not set (the buffer's other methods read it)")
         if rb.max_priority != 1:
-            raise Broken(f"self.max_priority starts at 1 (p_1 = 1): expected 1, got {rb.max_priority}")  # fmt: skip
+            raise Broken(
+                f"self.max_priority starts at 1 (p_1 = 1): expected 1, got {rb.max_priority}"
+            )
     if number == 3:
         rb = fresh_buffer(module)
         drawn = rb.sample(2, 0.5)
@@ -88,7 +90,8 @@ def loop_promises(facts, learning, started=True):
         4: "rb is not defined as a ReplayBuffer (the loop calls rb.add and rb.sample)",
         5: "beta is not defined as a float (the loop passes it to rb.sample and logs it)",
         6: "batch, weights and indices are not all defined after rb.sample",
-        7: f"qf_loss is a scalar tensor (the mean over the batch): got {shape_of(facts['qf_loss'])}",  # fmt: skip
+        7: "qf_loss is a scalar tensor (the mean over the batch): "
+        f"got {shape_of(facts['qf_loss'])}",
         8: 'updates["mean_weight"] gets the batch\'s weights at every update: expected '
         f"{facts['updates_qf_loss']} entries this episode, got {facts['mean_weight']}",
     }
@@ -145,7 +148,9 @@ def test_each_graded_part_leaves_what_the_file_reads():
                 except Gone:
                     raise
                 except Exception as error:  # the student's code may raise anything
-                    pytest.fail(f"part {number} crashes: {type(error).__name__}: {error}", pytrace=False)  # fmt: skip
+                    pytest.fail(
+                        f"part {number} crashes: {type(error).__name__}: {error}", pytrace=False
+                    )
         record = submission().run(SCRIPT.name, ARGS + PER_ARGS[variant(SCRIPT)])
     except Gone as gone:
         pytest.fail(str(gone), pytrace=False)

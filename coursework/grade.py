@@ -210,9 +210,12 @@ def compile_sumtree(text, folder):
         os.utime(path, (STAMP, STAMP))
         try:
             subprocess.run(
-                [sys.executable, "-E", "-s", "-c", WARM_UP], cwd=scratch, capture_output=True,
-                timeout=300, env={"PATH": os.defpath, "HOME": scratch, "OMP_NUM_THREADS": "1"},
-            )  # fmt: skip
+                [sys.executable, "-E", "-s", "-c", WARM_UP],
+                cwd=scratch,
+                capture_output=True,
+                timeout=300,
+                env={"PATH": os.defpath, "HOME": scratch, "OMP_NUM_THREADS": "1"},
+            )
         except subprocess.TimeoutExpired:
             return
         built = sorted((Path(scratch) / "__pycache__").glob("sumtree.*.nb[ic]"))
@@ -350,9 +353,14 @@ def run_tests(reference, text, graded, timeout=HYBRID_TIMEOUT, drawn=None):
         env |= {"COURSEWORK_MANIFEST": str(manifest), "COURSEWORK_CHECKS": str(root)}
         try:
             proc = subprocess.run(
-                command, cwd=root, env=env, capture_output=True, text=True, timeout=timeout,
+                command,
+                cwd=root,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
                 start_new_session=True,
-            )  # fmt: skip
+            )
         except subprocess.TimeoutExpired:
             return Outcome(False, [f"not finished within {timeout} s: stopped (an endless loop?)"])
         return read_report(report, manifest, suite, proc.returncode)
@@ -414,7 +422,12 @@ def read_report(report, manifest, suite, status):
     if not fixed_ok:
         return Outcome(False, failure[1] if failure else ["the checks did not all run: not a pass"])
     details = failure[1] if failure else ["the checks on the drawn configuration did not all run"]
-    return Outcome(False, ["passes the handout's configuration but fails on one drawn at grading time"], False, details)  # fmt: skip
+    return Outcome(
+        False,
+        ["passes the handout's configuration but fails on one drawn at grading time"],
+        False,
+        details,
+    )
 
 
 def first_failure(cases):
@@ -483,7 +496,13 @@ class Grader:
     def _run(self, reference, text, numbers):
         left = self.deadline - time.monotonic()
         if left < 30:
-            return Outcome(False, [f"not run: the submission's {self.budget} s were spent on parts that did not finish"])  # fmt: skip
+            return Outcome(
+                False,
+                [
+                    f"not run: the submission's {self.budget} s were spent on parts "
+                    "that did not finish"
+                ],
+            )
         try:
             return run_tests(reference, text, numbers, timeout=min(HYBRID_TIMEOUT, left))
         except Exception as error:  # the grader's own failure: reported, never a pass
@@ -516,7 +535,9 @@ class Grader:
                 continue
             outcome = runs[n] if isinstance(runs[n], Outcome) else runs[n].result()
             verdict = PASS if outcome.passed else FAIL
-            result = PartResult(n, answer.parts[n - 1].description, verdict, safe_lines(outcome.details))  # fmt: skip
+            result = PartResult(
+                n, answer.parts[n - 1].description, verdict, safe_lines(outcome.details)
+            )
             result.drawn_details = safe_lines(outcome.drawn_details)
             parts.append(result)
         notes = []

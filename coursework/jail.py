@@ -149,7 +149,9 @@ def describe():
         if found["mount"]
         else "shared /tmp cleared after it, the grader's folders closed by their modes"
     )
-    return f"sandbox: a user of its own, {network}, {mounts}, limits on CPU, memory, processes, files"  # fmt: skip
+    return (
+        f"sandbox: a user of its own, {network}, {mounts}, limits on CPU, memory, processes, files"
+    )
 
 
 class Jail:
@@ -235,15 +237,23 @@ class Jail:
             os.chown(self.box, self.uid, self.uid)
         requests_read, requests_write = os.pipe()
         replies_read, replies_write = os.pipe()
-        env = {"PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": "/tmp/box" if self.found["mount"] else self.box}  # fmt: skip
+        env = {
+            "PATH": "/usr/local/bin:/usr/bin:/bin",
+            "HOME": "/tmp/box" if self.found["mount"] else self.box,
+        }
         env |= {"TMPDIR": env["HOME"], "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1"}
         env |= {"MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
         self.process = subprocess.Popen(
             [sys.executable, "-I", "-B", "-c", BOOT, str(requests_read), str(replies_write)],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            pass_fds=(requests_read, replies_write), env=env, close_fds=True,
-            start_new_session=True, preexec_fn=self._enter,
-        )  # fmt: skip
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            pass_fds=(requests_read, replies_write),
+            env=env,
+            close_fds=True,
+            start_new_session=True,
+            preexec_fn=self._enter,
+        )
         os.close(requests_read)
         os.close(replies_write)
         self.requests = os.fdopen(requests_write, "wb")
@@ -284,12 +294,17 @@ class Jail:
         if code is None:
             return None
         if code < 0:
-            return f"signal {signal.Signals(-code).name}" if -code in signal.valid_signals() else f"signal {-code}"  # fmt: skip
+            return (
+                f"signal {signal.Signals(-code).name}"
+                if -code in signal.valid_signals()
+                else f"signal {-code}"
+            )
         return f"exit status {code}"
 
 
 def kill_uid(uid):
-    """SIGKILL every process of uid (from a child that becomes uid: kill(-1) reaches only its own)."""
+    """SIGKILL every process of uid (from a child that becomes uid: kill(-1) reaches only its
+    own)."""
     pid = os.fork()
     if pid == 0:
         try:
@@ -308,7 +323,11 @@ def remove_files_of(uid):
     for top in SHARED_TMP:
         entries = [os.path.join(top, n) for n in os.listdir(top)] if os.path.isdir(top) else []
         for folder in list(entries):  # folders anyone may write to hold its files too
-            if os.path.isdir(folder) and not os.path.islink(folder) and os.stat(folder).st_mode & 0o002:  # fmt: skip
+            if (
+                os.path.isdir(folder)
+                and not os.path.islink(folder)
+                and os.stat(folder).st_mode & 0o002
+            ):
                 entries += [os.path.join(folder, n) for n in os.listdir(folder)]
         for path in entries:
             try:

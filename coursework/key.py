@@ -41,7 +41,7 @@ RUNS = {
         (
             "self.priorities.update(self.pos, self.max_priority)",
             "self.priorities.update(self.pos, 1.0)",
-        ),  # fmt: skip
+        ),
     ),
     "uniform": ("ddpg_uniform.py", None),
 }

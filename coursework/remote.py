@@ -120,7 +120,10 @@ class Submission:
             wire.send(self.jail.requests, header, list(blobs))
             reply = self.replies.get(timeout=timeout)
         except queue.Empty:
-            self.fail(f"the submission's code gave no answer within {timeout} s ({what}): an endless loop?")  # fmt: skip
+            self.fail(
+                f"the submission's code gave no answer within {timeout} s ({what}): "
+                "an endless loop?"
+            )
         except OSError:
             reply = EOFError()
         if isinstance(reply, wire.ProtocolError):
@@ -182,7 +185,9 @@ class Submission:
         """A run of script with argv (once per argv): its records, files and error, as data."""
         key = tuple(argv)
         if key not in self.runs:
-            self.runs[key] = self.ask({"op": "run", "script": script, "argv": list(argv)}, timeout=RUN_TIMEOUT)  # fmt: skip
+            self.runs[key] = self.ask(
+                {"op": "run", "script": script, "argv": list(argv)}, timeout=RUN_TIMEOUT
+            )
         return self.runs[key]
 
 

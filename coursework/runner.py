@@ -130,7 +130,9 @@ class RecordingBar:
 def crash(error, script):
     """An error as data: its type, the start of its message, the lines of the script it ran and
     what the loop held where it stopped."""
-    frames = [f for f, _ in traceback.walk_tb(error.__traceback__) if f.f_code.co_filename == script]  # fmt: skip
+    frames = [
+        f for f, _ in traceback.walk_tb(error.__traceback__) if f.f_code.co_filename == script
+    ]
     try:
         held = facts(frames[-1].f_globals) if frames else None
     except Exception:  # what the loop holds is the submission's: anything may fail on it

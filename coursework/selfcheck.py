@@ -162,11 +162,21 @@ def run(target):
         try:
             proc = subprocess.run(
                 [sys.executable, str(Path(__file__).resolve()), "--child", target],
-                cwd=scratch, env=env, capture_output=True, text=True, timeout=TIME_LIMIT,
-            )  # fmt: skip
+                cwd=scratch,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=TIME_LIMIT,
+            )
         except subprocess.TimeoutExpired:
-            return {"ran": {}, "error": {"file": None, "line": None, "error": "no end within "
-                    f"{TIME_LIMIT} s: an endless loop?"}}  # fmt: skip
+            return {
+                "ran": {},
+                "error": {
+                    "file": None,
+                    "line": None,
+                    "error": f"no end within {TIME_LIMIT} s: an endless loop?",
+                },
+            }
     try:
         return json.loads(proc.stdout.strip().splitlines()[-1])
     except (IndexError, ValueError):
@@ -196,7 +206,9 @@ def verdict(name, part, result, lines, parts_by_file):
     callers = [line for file, line in (error or {}).get("callers", ()) if file == name]
     calling = [line for line in callers if first <= line <= last]
     if calling:
-        return f"stopped: the call at line {calling[-1]} crashed in {stopped_at(error, parts_by_file)}"  # fmt: skip
+        return (
+            f"stopped: the call at line {calling[-1]} crashed in {stopped_at(error, parts_by_file)}"
+        )
     ran = [n for n in result["ran"].get(name, ()) if first <= n <= last]
     if any(not lines[n - 1].strip().startswith(("def ", "@")) for n in ran):  # a def is no run
         return "runs"
@@ -213,7 +225,8 @@ def check(name, sources):
     parts_by_file = {n: parts_of(n, text) for n, text in sources.items()}
     print(name)
     for part in parts:
-        print(f"  part {part[0]} {part[1]}: {verdict(name, part, result, sources[name], parts_by_file)}")  # fmt: skip
+        said = verdict(name, part, result, sources[name], parts_by_file)
+        print(f"  part {part[0]} {part[1]}: {said}")
     error = result["error"]
     outside = error and stopped_at(error, parts_by_file).startswith(f"{error['file']} line")
     if error and outside:
@@ -232,9 +245,14 @@ def main(argv):
     names = [Path(arg).name for arg in argv] or [n for n in PARTS if (HERE / n).exists()]
     for name in names:
         if name not in PARTS or not (HERE / name).exists():
-            print(f"selfcheck.py: error: {name}: not a file of the assignment in {HERE}", file=sys.stderr)  # fmt: skip
+            print(
+                f"selfcheck.py: error: {name}: not a file of the assignment in {HERE}",
+                file=sys.stderr,
+            )
             sys.exit(2)
-    sources = {n: (HERE / n).read_text(encoding="utf-8").split("\n") for n in PARTS if (HERE / n).exists()}  # fmt: skip
+    sources = {
+        n: (HERE / n).read_text(encoding="utf-8").split("\n") for n in PARTS if (HERE / n).exists()
+    }
     fine = [check(name, sources) for name in names]
     sys.exit(0 if all(fine) else 1)
 

@@ -144,7 +144,9 @@ def decode(tree, blobs, handle=None, module_class=None, depth=0):
         return torch.from_numpy(array_of(tree, blobs))
     if "N" in tree:
         name, fields = str(tree["N"]), [str(f) for f in tree["f"]]
-        if not name.isidentifier() or not all(f.isidentifier() and not f.startswith("_") for f in fields):  # fmt: skip
+        if not name.isidentifier() or not all(
+            f.isidentifier() and not f.startswith("_") for f in fields
+        ):
             raise ProtocolError("named tuple names")
         from collections import namedtuple
 
@@ -164,7 +166,9 @@ def decode(tree, blobs, handle=None, module_class=None, depth=0):
             raise ProtocolError(f"generator state: {error}") from None
         return generator
     if "P" in tree and tree["P"] in PLAIN:
-        return Plain(tree["P"], {str(k): nested(v) for k, v in tree["v"].items() if str(k).isidentifier()})  # fmt: skip
+        return Plain(
+            tree["P"], {str(k): nested(v) for k, v in tree["v"].items() if str(k).isidentifier()}
+        )
     if "M" in tree and module_class is not None:
         return decode_module(tree, nested, module_class)
     if "H" in tree and handle is not None and isinstance(tree["H"], int):

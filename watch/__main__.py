@@ -57,8 +57,15 @@ def read_run(run_dir):
     try:
         state = torch.load(os.path.join(run_dir, "model.pt"), map_location="cpu", weights_only=True)
         actor = {key: state["actor"][key].float() for key in KEYS}
-    except (OSError, KeyError, TypeError, AttributeError, RuntimeError, EOFError,
-            pickle.UnpicklingError) as error:  # fmt: skip
+    except (
+        OSError,
+        KeyError,
+        TypeError,
+        AttributeError,
+        RuntimeError,
+        EOFError,
+        pickle.UnpicklingError,
+    ) as error:
         bad_input(f"{run_dir}: no actor in model.pt (run with --save-model): {error}")
     return env_id, seed, actor
 
