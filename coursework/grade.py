@@ -163,9 +163,10 @@ def safe_lines(lines, limit=MESSAGE_LINES):
 
 def compiled_sumtree(text):
     """{relative name: (bytes, mtime)}: numba's compiled loops of the reference sumtree.py,
-    compiled by the grader from its own file and kept in CACHE under the text's hash, each
-    file checked against the hash the grader wrote down. Never anything a submission wrote."""
-    key = hashlib.sha256(text.encode()).hexdigest()[:24]
+    compiled by the grader from its own file and kept in CACHE under the hash of the text and
+    of the warm-up that compiles it, each file checked against the hash the grader wrote down.
+    Never anything a submission wrote."""
+    key = hashlib.sha256((text + WARM_UP).encode()).hexdigest()[:24]
     folder = CACHE / key
     files = cached(folder)
     if files is None:
