@@ -44,15 +44,13 @@ class PurePythonSumTree:
             k //= 2
 
     def find(self, value):
-        tree, k = self.tree, 1
-        while k < self.size:
-            left = tree[2 * k]
-            if value >= left and tree[2 * k + 1] > 0:
-                value -= left
-                k = 2 * k + 1
-            else:
-                k = 2 * k
-        return k - self.size
+        tree, k = self.tree, 2  # k: the left child of the node the walk is at
+        while k < 2 * self.size:
+            if value >= tree[k] and tree[k + 1] > 0:
+                value -= tree[k]
+                k += 1
+            k *= 2
+        return k // 2 - self.size
 
     def sample(self, uniforms):
         """Stratified: uniforms[j] in [0, 1) places draw j in the j-th of len(uniforms) slices."""

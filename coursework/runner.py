@@ -18,7 +18,10 @@ import runpy
 import sys
 import traceback
 
-import wire
+try:
+    import wire
+except ModuleNotFoundError:  # imported as coursework.runner (tests/stepper.py)
+    from coursework import wire
 
 MODELS = ("actor", "qf", "actor_target", "qf_target", "noise")
 OPTIMIZERS = ("actor_optimizer", "qf_optimizer")

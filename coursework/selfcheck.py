@@ -155,33 +155,26 @@ def sumtree_parts(lines):
     return found
 
 
+def failed(message):
+    """A child's result for a run that sent none: nothing ran, and why."""
+    return {"ran": {}, "error": {"file": None, "line": None, "error": message}}
+
+
 def run(target):
     """The child's JSON result for target, run in a scratch folder."""
+    command = [sys.executable, str(Path(__file__).resolve()), "--child", target]
     env = dict(os.environ, NUMBA_DISABLE_JIT="1", OMP_NUM_THREADS="1")
     with tempfile.TemporaryDirectory(prefix="selfcheck-") as scratch:
         try:
             proc = subprocess.run(
-                [sys.executable, str(Path(__file__).resolve()), "--child", target],
-                cwd=scratch,
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=TIME_LIMIT,
+                command, cwd=scratch, env=env, capture_output=True, text=True, timeout=TIME_LIMIT
             )
         except subprocess.TimeoutExpired:
-            return {
-                "ran": {},
-                "error": {
-                    "file": None,
-                    "line": None,
-                    "error": f"no end within {TIME_LIMIT} s: an endless loop?",
-                },
-            }
+            return failed(f"no end within {TIME_LIMIT} s: an endless loop?")
     try:
         return json.loads(proc.stdout.strip().splitlines()[-1])
     except (IndexError, ValueError):
-        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        return {"ran": {}, "error": {"file": None, "line": None, "error": tail}}
+        return failed((proc.stderr.strip().splitlines() or ["no output"])[-1])
 
 
 def stopped_at(error, parts_by_file):

@@ -41,11 +41,6 @@ def bad_input(message):
     sys.exit(2)
 
 
-class ArgumentParser(argparse.ArgumentParser):
-    def error(self, message):
-        bad_input(message)
-
-
 def read_run(run_dir):
     """(config, actor state_dict) of a run folder, or exit with one line."""
     try:
@@ -103,7 +98,8 @@ def play(actor, env, seed, episodes):
 
 
 def main():
-    parser = ArgumentParser(prog="watch", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="watch", description=__doc__.split("\n\n")[0])
+    parser.error = bad_input  # one line, as the other tools print, not the usage block
     parser.add_argument("run_dir", help="a run folder that holds config.json and model.pt")
     parser.add_argument("--episodes", type=int, default=1, help="episodes to play (default 1)")
     parser.add_argument("--seed", type=int, help="seed of the first reset (default: the run's + 1)")
