@@ -44,8 +44,8 @@ class PurePythonSumTree:
             k //= 2
 
     def find(self, value):
-        tree, k = self.tree, 2  # k: the left child of the node the walk is at
-        while k < 2 * self.size:
+        tree, k, end = self.tree, 2, 2 * self.size  # k: the left child of the node it is at
+        while k < end:
             if value >= tree[k] and tree[k + 1] > 0:
                 value -= tree[k]
                 k += 1

@@ -140,6 +140,7 @@ DOCUMENTS = sorted(
 )
 GENERATED = sorted(f for f in FILES if is_generated(f) and f.endswith((".md", ".txt")))
 PAGES = sorted(f for f in DOCUMENTS if re.fullmatch(r"results/[^/]+/README\.md", f))
+SPEED_PAGE = "benchmarks/README.md"  # the speed study's page, beside the benchmarks it explains
 
 
 # Reading Markdown.
@@ -348,9 +349,9 @@ def test_run_counts_match_the_run_folders(path):
 
 
 def page_sources(page):
-    """The generated files a study's page may take its numbers from: its own folder's and those
-    it links to."""
-    folder = str(Path(page).parent) + "/"
+    """The generated files a study's page may take its numbers from: its own folder's (the speed
+    page's are in results/speed/) and those it links to."""
+    folder = "results/speed/" if page == SPEED_PAGE else str(Path(page).parent) + "/"
     linked = {resolve(page, target.partition("#")[0]) for _, target in links(page)}
     return [p for p in GENERATED if p.startswith(folder) or p in linked]
 
@@ -386,7 +387,7 @@ def test_every_study_has_a_page():
     assert pages <= results, f"pages without results: {sorted(pages - results)}"
 
 
-@pytest.mark.parametrize("page", PAGES)
+@pytest.mark.parametrize("page", [*PAGES, SPEED_PAGE])
 def test_pages_numbers_come_from_their_results(page):
     problems = foreign_numbers(page)
     assert not problems, "\n".join(problems)
