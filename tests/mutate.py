@@ -3,13 +3,14 @@
     python tests/mutate.py                 # every mutant, in a scratch copy of the repository
     python tests/mutate.py --only 3 17     # some of them
 
-Each mutant is a one-line change to the scripts, made where a student or a careless edit would
-make it. A change to the lines the three scripts share is made in all three, as a real edit
-would be (otherwise the fence test alone would catch it). For each mutant the fast tests of the
-scripts run (test_formulas, test_buffers, the in-process parts of test_scripts) and the first
-failing test is printed: a mutant that no test fails SURVIVES. Known equivalent mutants (the
-change cannot alter any result) are listed with the reason, and a survivor among them is
-expected. Runs in a scratch copy, so the working tree is never changed.
+Each mutant is a one-line change to the scripts, made where a student or a careless edit would make
+it. A change to the lines the three scripts share is made in all three, as a real edit would be
+(otherwise the fence test alone would catch it). For each mutant the fast tests of the scripts run
+(test_formulas, test_buffers, the in-process parts of test_scripts) and the first failing test is
+printed: a mutant that no test fails SURVIVES. First the unmutated copy must pass them all, so that
+a kill is the mutant's doing. Known equivalent mutants (the change cannot alter any result) are
+listed with the reason, and a survivor among them is expected. Runs in a scratch copy, so the
+working tree is never changed.
 """
 
 import argparse
@@ -159,6 +160,9 @@ def main():
     root = scratch_copy()
     survivors = []
     try:
+        broken = first_failure(root, ALL)  # a kill means something only if the copy passes
+        if broken:
+            sys.exit(f"mutate.py: the unmutated copy fails {broken}; fix that first")
         for n, (files, old, new, what) in enumerate(MUTANTS):
             if args.only and n not in args.only:
                 continue
