@@ -268,7 +268,7 @@ class Snapshot:
 
 def run_stepwise(script_path, argv, cwd):
     """tests/stepper.py's run_stepwise, with the script run in the submission's process: the
-    snapshots before every step, read from there; the run's files copied into cwd/run."""
+    snapshots before every step, read from there, and the folder cwd/run its files are copied to."""
     record = submission().run(Path(script_path).name, argv)
     if record["error"] is not None:
         error = record["error"]
@@ -278,7 +278,7 @@ def run_stepwise(script_path, argv, cwd):
     for name, text in record["files"].items():
         if name in ("config.json", "progress.csv", "eval.csv", "replay_counts.csv"):
             (folder / name).write_text(str(text), encoding="utf-8")
-    return [Snapshot(remote) for remote in record["snapshots"]], {}
+    return [Snapshot(remote) for remote in record["snapshots"]], folder
 
 
 if (ROOT / "grading.json").is_file():  # in the checks' process: start it while the tests load

@@ -90,7 +90,7 @@ def snapshot(step, ns):
     """A deep copy of what the loop holds before `step` (an int, or "end" after the loop)."""
     import torch
 
-    state = {"step": step, "args": ns.get("args"), "run_dir": "run"}
+    state = {"step": step, "args": ns.get("args")}
     for name in MODELS + ("rb",):
         if name in ns:
             state[name] = copy.deepcopy(ns[name])

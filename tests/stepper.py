@@ -46,9 +46,6 @@ def run_in_process(script_path, argv, cwd, bar=None):
 
 
 def run_stepwise(script_path, argv, cwd):
-    """run_in_process with a snapshot before every step; returns (snapshots, final globals)."""
+    """run_in_process with a snapshot before every step; returns (snapshots, the run's folder)."""
     result = run_in_process(script_path, argv, cwd, bar=RecordingBar)
-    snapshots = RecordingBar.last.snapshots
-    for state in snapshots:  # the grader names the copy of the run folder it makes "run"
-        state["run_dir"] = result["run_dir"]
-    return snapshots, result
+    return RecordingBar.last.snapshots, Path(cwd) / result["run_dir"]

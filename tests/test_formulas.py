@@ -71,8 +71,7 @@ def run(request, tmp_path_factory):
     """The run's snapshots, one before each step and one after the loop, and its outputs."""
     script = request.param
     cwd = tmp_path_factory.mktemp(f"formulas-{Path(script).stem}")
-    snapshots, _ = run_stepwise(script, ARGS + PER_ARGS[variant(script)], cwd)
-    run_dir = cwd / snapshots[-1]["run_dir"]
+    snapshots, run_dir = run_stepwise(script, ARGS + PER_ARGS[variant(script)], cwd)
     return {"variant": variant(script), "snapshots": snapshots, "run_dir": run_dir}
 
 
