@@ -336,7 +336,8 @@ def flag_warnings(pools):
 def each_run_table(pools, records):
     """One row per run: the per-run numbers behind the IQMs, and where it first reached the
     task's threshold."""
-    columns = ["task", "variant", "seed", "final return", "best evaluation", "AUC"]
+    columns = ["task", "variant", "seed", "episodes in the run", "final return"]
+    columns += ["best evaluation", "AUC"]
     columns += ["drop below best", "first at threshold (step, episode)"]
     columns += [heading for _, _, heading in RUN_MAXIMA]
     lines = ["| " + " | ".join(columns) + " |", "|---|---|" + "---:|" * (len(columns) - 2)]
@@ -350,6 +351,7 @@ def each_run_table(pools, records):
                 else:
                     first = "never"
                 cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
+                cells.append(f"{episodes_trained(run):,.0f}")
                 cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
                 peaks = [record[key] for key, _, _ in RUN_MAXIMA]
                 peaks = [f"{peak:,.0f}" if np.isfinite(peak) else "n/a" for peak in peaks]
@@ -462,7 +464,8 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             diagnostics_table(records, reps, seed),
             "## Each run",
             "The numbers of each run that the IQMs above summarize, and its best evaluation (the "
-            "largest mean over one evaluation's episodes). First at threshold: the step and the "
+            "largest mean over one evaluation's episodes). Episodes in the run: the training "
+            "episodes it finished in its budget. First at threshold: the step and the "
             "training episode of its first evaluation at or above the task's threshold. Largest "
             "|Q| and largest critic loss: as in the replay table above.",
             each_run_table(pools, records),

@@ -262,14 +262,14 @@ def test_each_run_table_lists_every_run_with_its_own_numbers(sweep):
     markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 200, 0)
     section = markdown.split("## Each run", 1)[1].split("## Thresholds", 1)[0]
     assert sum(line.startswith(f"| {ENV} |") for line in section.splitlines()) == 9
-    # final, best, AUC, drop; the first evaluation at 900: step 2000, episode 20; largest |Q|;
-    # largest critic loss
+    # episodes in the run (50 of 100 steps); final, best, AUC, drop; the first evaluation at 900:
+    # step 2000, episode 20; largest |Q|; largest critic loss
     proportional = table_row(markdown, "## Each run", f"{ENV} | PER, proportional | 2")
-    assert proportional[3:] == ["833", "1,000", "700", "100", "2,000, 20", "2,000", "100,000"]
+    assert proportional[3:] == ["50", "833", "1,000", "700", "100", "2,000, 20", "2,000", "100,000"]
     uniform = table_row(markdown, "## Each run", f"{ENV} | uniform | 3")
-    assert uniform[3:] == ["300", "300", "300", "0", "never", "3,000", "150,000"]
+    assert uniform[3:] == ["50", "300", "300", "300", "0", "never", "3,000", "150,000"]
     rank = table_row(markdown, "## Each run", f"{ENV} | PER, rank-based | 1")
-    assert rank[3:] == ["1,000", "1,000", "1,000", "0", "1,000, 10", "1,000", "50,000"]
+    assert rank[3:] == ["50", "1,000", "1,000", "1,000", "0", "1,000, 10", "1,000", "50,000"]
 
 
 def test_largest_skips_empty_cells_and_runs_that_do_not_log_the_column():
