@@ -37,6 +37,9 @@ from pathlib import Path
 
 import pytest
 
+from plots.analyze import run_hours
+from plots.run_folders import find_run_dirs, load_run
+
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = "results/"
 
@@ -141,6 +144,7 @@ DOCUMENTS = sorted(
 GENERATED = sorted(f for f in FILES if is_generated(f) and f.endswith((".md", ".txt")))
 PAGES = sorted(f for f in DOCUMENTS if re.fullmatch(r"results/[^/]+/README\.md", f))
 SPEED_PAGE = "benchmarks/README.md"  # the speed study's page, beside the benchmarks it explains
+GRADER_MEMORY = "results/speed/grader_memory.txt"  # the coursework page quotes its peak
 
 
 # Reading Markdown.
@@ -571,3 +575,26 @@ def test_checker_ties_numbers_to_results(repo):
         "1 runs names no folder under sweep/ after it",
         "7 runs names no folder under sweep/ after it",
     ]
+
+
+def test_the_graders_memory_is_its_benchmarks_output():
+    peak = re.search(r"summed over the grader's processes: (\d+) MiB", read(GRADER_MEMORY))
+    assert peak, f"{GRADER_MEMORY} gives no peak"
+    assert re.findall(r"peaked at (\d+) MiB", read("coursework/README.md")) == [peak.group(1)]
+
+
+def test_the_run_times_of_two_cpus_come_from_their_run_folders():
+    # sweep/README.md's example of why --hours matches the CPU model exactly: the field preset's
+    # PER runs on Hopper-v5, whole minutes per CPU model, from each run's last sps.
+    minutes = {}
+    for path in find_run_dirs([REPO / "sweep" / "field"])[0]:
+        run = load_run(path)
+        if run.env_id == "Hopper-v5" and run.script.startswith("ddpg_per_"):
+            cpu = run.provenance["cpu"]
+            minutes.setdefault(cpu, []).append(round(run_hours(run) * 60))
+    first = sorted(minutes["Intel(R) Xeon(R) Processor"])
+    second = sorted(minutes["Intel(R) Xeon(R) Processor @ 2.00GHz"])
+    text = " ".join(read("sweep/README.md").split())
+    quoted = re.search(r"(\d+) and (\d+) minutes on the first, (\d+) to (\d+) on the second", text)
+    assert quoted, "sweep/README.md no longer quotes the two CPUs' run times"
+    assert [int(n) for n in quoted.groups()] == [*first, second[0], second[-1]]
