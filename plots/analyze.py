@@ -1,8 +1,10 @@
 """Every figure and number of the comparison of the three scripts, from their run folders.
 
     python -m plots analyze sweep/paper --out results/paper
+    python -m plots analyze sweep/paper sweep/seeds_6-10 --env-ids Hopper-v5 Walker2d-v5
 
-Writes into --out (default: _analysis inside the first folder given):
+Writes into --out (default: _analysis inside the first folder given), for the tasks --env-ids
+names (default: all):
 
 - results.md: per task and variant, each with a 95% confidence interval (a percentile bootstrap,
   nominal: at 5 seeds it covers less), the final return, the area under the evaluation curve, the
@@ -493,6 +495,7 @@ def parse_args(argv):
         default=MIN_SEEDS,
         help="fewest seeds of each variant for a task to count in the 'all tasks' rows",
     )
+    cli.add_env_ids(parser)
     args = parser.parse_args(argv)
     cli.check_report(args)
     if args.min_seeds < 1:
@@ -500,11 +503,11 @@ def parse_args(argv):
     return args
 
 
-def read_pools(folders):
-    """The pooled runs, in table order, and the refused runs; both named on stderr, with the
-    warnings."""
+def read_pools(folders, env_ids=None):
+    """The pooled runs of the tasks `env_ids` (None: all), in table order, and the refused runs;
+    both named on stderr, with the warnings."""
     runs, refused = cli.usable(folders)
-    pools, left_out = pools_by_task(runs)
+    pools, left_out = pools_by_task(cli.of_env_ids(runs, env_ids))
     cli.skip_lines(left_out)
     for line in flag_warnings(pools) + unprovenanced_warnings(pools):
         print(f"warning: {line}", file=sys.stderr)
@@ -535,7 +538,7 @@ def write_figures(pools, out, diagnostics_env, reps, seed):
 def main(argv):
     """Read, pool, and write the table and the figures."""
     args = parse_args(argv)
-    pools, refused = read_pools(args.folders)
+    pools, refused = read_pools(args.folders, args.env_ids)
     diagnostics_env = args.diagnostics_env or figures.first_with_diagnostics(pools)
     if args.diagnostics_env and args.diagnostics_env not in pools:
         cli.fail(

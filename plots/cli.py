@@ -147,6 +147,21 @@ def usable(folders, judge=refusal):
     return runs, refused
 
 
+def add_env_ids(parser):
+    """The --env-ids option of a report command."""
+    parser.add_argument("--env-ids", nargs="+", help="the tasks to use (default: all)")
+
+
+def of_env_ids(runs, env_ids):
+    """The runs of the tasks `env_ids` (all of them for None). Fails with one line where one of
+    the tasks has no usable run."""
+    tasks = sorted({run.env_id for run in runs})
+    absent = [env_id for env_id in env_ids or [] if env_id not in tasks]
+    if absent:
+        fail(f"--env-ids {absent[0]}: no usable runs (tasks: {', '.join(tasks)})")
+    return [run for run in runs if env_ids is None or run.env_id in env_ids]
+
+
 def skip_lines(refused):
     """The refused runs on stderr, one line each with the reason."""
     for path, reason in refused:

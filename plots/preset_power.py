@@ -217,7 +217,7 @@ def parse_args(argv):
     parser.add_argument(
         "--steps", type=int, nargs="+", help="budgets to cut the runs at (default: the runs' own)"
     )
-    parser.add_argument("--env-ids", nargs="+", help="the tasks to use (default: all)")
+    cli.add_env_ids(parser)
     parser.add_argument("--draws", type=int, default=1000, help="seed sets drawn per size")
     args = parser.parse_args(argv)
     cli.check_report(args)
@@ -232,12 +232,10 @@ def main(argv):
     """Read and pool the runs; write and print the table."""
     args = parse_args(argv)
     runs, _ = cli.usable(args.folders)
-    pools, left_out = pools_by_task(runs)
+    pools, left_out = pools_by_task(cli.of_env_ids(runs, args.env_ids))
     cli.skip_lines(left_out)
-    absent = [env_id for env_id in args.env_ids or [] if env_id not in pools]
-    if absent:
-        cli.fail(f"--env-ids {absent[0]}: no usable runs (tasks: {', '.join(pools)})")
-    pools = {env_id: pools[env_id] for env_id in args.env_ids or pools}
+    # in the order --env-ids gives them
+    pools = {env_id: pools[env_id] for env_id in args.env_ids or pools if env_id in pools}
     rows = power_rows(pools, args.steps, args.draws, args.reps, args.seed)
     if not rows:
         cli.fail(f"no task has uniform and a PER variant with {SMALLEST}+ shared seeds")

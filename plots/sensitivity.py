@@ -799,7 +799,7 @@ def parse_args(argv):
     parser.add_argument(
         "--seeds", nargs="+", help="the seeds to use: 1-5, or 1 3 5, or 1-3 7 (default: all)"
     )
-    parser.add_argument("--env-ids", nargs="+", help="the tasks to use (default: all)")
+    cli.add_env_ids(parser)
     args = parser.parse_args(argv)
     cli.check_report(args)
     args.seeds = set(cli.parse_seeds(args.seeds)) if args.seeds is not None else None
@@ -810,15 +810,7 @@ def read_runs(folders, seeds, env_ids):
     """The usable runs of the chosen seeds and tasks, the refused runs, and a line on the runs
     not chosen ("" if none)."""
     runs, refused = cli.usable(folders)
-    absent = [env_id for env_id in env_ids or [] if env_id not in {run.env_id for run in runs}]
-    if absent:
-        tasks = ", ".join(sorted({run.env_id for run in runs}))
-        cli.fail(f"--env-ids {absent[0]}: no usable runs (tasks: {tasks})")
-    chosen = [
-        run
-        for run in runs
-        if (seeds is None or run.seed in seeds) and (env_ids is None or run.env_id in env_ids)
-    ]
+    chosen = [run for run in cli.of_env_ids(runs, env_ids) if seeds is None or run.seed in seeds]
     if not chosen:
         cli.fail("no usable run of the chosen --seeds and --env-ids")
     left = len(runs) - len(chosen)

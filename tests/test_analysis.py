@@ -508,8 +508,19 @@ def test_command_writes_the_table_and_figures_and_names_refused_runs(sweep, tmp_
     assert "| PER, rank-based | 3 | 1,000 [1,000, 1,000] |" in (out / "results.md").read_text()
 
 
+def test_env_ids_keep_only_those_tasks(sweep, tmp_path):
+    make_run(sweep, "ddpg_uniform", 1, [5.0] * 5, env_id="Hopper-v5")
+    make_run(sweep, "ddpg_per_rank", 1, [5.0] * 5, env_id="Hopper-v5")
+    out = tmp_path / "out"
+    result = analyze_command(sweep, "--out", str(out), "--env-ids", "Hopper-v5")
+    assert result.returncode == 0, result.stderr
+    markdown = (out / "results.md").read_text()
+    assert "### Hopper-v5" in markdown and f"### {ENV}" not in markdown
+    assert f"| {ENV} | uniform |" not in markdown  # in no table of runs either
+
+
 @pytest.mark.parametrize(
-    "case", ["missing folder", "no runs", "all refused", "bad env", "min seeds 0"]
+    "case", ["missing folder", "no runs", "all refused", "bad env", "min seeds 0", "absent task"]
 )
 def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
     root = str(tmp_path / "runs")
@@ -525,6 +536,9 @@ def test_command_exits_2_with_one_line_on_bad_input(case, tmp_path):
     if case == "min seeds 0":
         make_run(root, "ddpg_uniform", 1, [1.0] * 5)
         args += ["--min-seeds", "0"]
+    if case == "absent task":
+        make_run(root, "ddpg_uniform", 1, [1.0] * 5)
+        args += ["--env-ids", ENV, "Hopper-v5"]
     result = analyze_command(*args, "--out", str(tmp_path / "out"))
     lines = result.stderr.splitlines()
     assert result.returncode == 2
