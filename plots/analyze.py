@@ -43,7 +43,6 @@ from plots.measures import (
     THRESHOLDS,
     VARIANTS,
     cell,
-    episodes_trained,
     estimate,
     improvement_cell,
     iqm_ratio,
@@ -194,7 +193,6 @@ def paper_measures_table(pools, records, reps, seed):
         for script, runs in runs_by_script.items():
             steps, returns, episodes = mean_curve(runs)
             best = int(np.argmax(returns))
-            trained = [episodes_trained(run) for run in runs]
             ratio = "n/a"
             rows = records[env_id][script]
             baseline = records[env_id].get(BASELINE)
@@ -206,7 +204,7 @@ def paper_measures_table(pools, records, reps, seed):
                 f"{returns[best]:,.0f}",
                 f"{steps[best]:,.0f}",
                 f"{episodes[best]:,.0f}",
-                cell(summarize(trained, reps, seed)),
+                cell(summarize([row["trained"] for row in rows], reps, seed)),
                 ratio,
             ]
             lines.append("| " + " | ".join(cells) + " |")
@@ -353,8 +351,8 @@ def each_run_table(pools, records):
                 else:
                     first = "never"
                 cells = [env_id, VARIANTS.get(script, script), str(run.seed)]
-                cells.append(f"{episodes_trained(run):,.0f}")
-                cells += [f"{record[key]:,.0f}" for key in ["final", "best", "auc", "drop"]]
+                keys = ["trained", "final", "best", "auc", "drop"]
+                cells += [f"{record[key]:,.0f}" for key in keys]
                 peaks = [record[key] for key, _, _ in RUN_MAXIMA]
                 peaks = [f"{peak:,.0f}" if np.isfinite(peak) else "n/a" for peak in peaks]
                 lines.append("| " + " | ".join(cells + [first] + peaks) + " |")

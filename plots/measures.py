@@ -184,6 +184,7 @@ def run_record(run, threshold):
     """Every per-run number of the tables."""
     record = {"final": final_return(run), "auc": area_under_curve(run), "drop": mean_drop(run)}
     record["best"] = float(np.max(run.evals["eval_return_mean"]))
+    record["trained"] = episodes_trained(run)
     if threshold is not None:
         record["steps"], record["episodes"], record["reached"] = first_reach(run, threshold)
     for column, _ in DIAGNOSTICS:
