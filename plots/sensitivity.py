@@ -281,7 +281,8 @@ def task_table(task, by_script, found, reps, seed):
                 here = [scores(runs, metric)]
                 default = [scores(configurations[DEFAULT].runs, metric)]
                 cells.append(cell(estimate(change, here, default, reps=reps, seed=seed)))
-            cells += [reached_cell(task, runs)] * has_threshold
+            if has_threshold:
+                cells.append(reached_cell(task, runs))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

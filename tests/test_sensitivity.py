@@ -217,6 +217,16 @@ def test_the_reached_column_counts_runs_at_the_threshold_by_the_end(tmp_path, ca
     assert table_row(markdown, f"### {IDP}", L2)[-1] == "1/1"
 
 
+def test_a_task_without_a_threshold_has_no_reached_column(tmp_path, capsys):
+    root = tmp_path / "runs"
+    for seed in (1, 2):
+        write_run(root, UNIFORM, seed, 100.0, env_id="Pendulum-v1")
+        write_run(root, UNIFORM, seed, 50.0, env_id="Pendulum-v1", critic_l2=0.0)
+    markdown, _ = run_main([root], tmp_path / "out", capsys=capsys)
+    row = table_row(markdown, "### Pendulum-v1", L2)
+    assert row[1:] == ["uniform", "2"] + ["50 [50, 50]", "-50 [-50, -50]"] * 2
+
+
 def d_result(folders, per, metric="final", tasks=None):
     study = study_of(folders)
     chosen = {t: study.tasks[t] for t in tasks or study.tasks}
