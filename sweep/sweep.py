@@ -63,6 +63,7 @@ THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"
 RUNNING = "_running"  # DIR/_running/<run>/: a run in progress, its log beside its run folder
 LOG = "sweep.log"  # the script's stdout and stderr
 ASIDE = "_unreadable"  # DIR/_unreadable/: folders of a run's name whose config.json is unreadable
+RECENT = 3  # --hours: a run's time is guessed from this many of the latest finished runs like it
 PENDULUMS = ["InvertedPendulum-v5", "InvertedDoublePendulum-v5"]
 LOCOMOTION = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"]
 # Tianshou's DDPG benchmark settings (examples/mujoco/mujoco_ddpg.py): 1e-3 for both networks,
@@ -480,15 +481,16 @@ def done_folder(out, run, allow_dirty=False):
 
 
 def add_speed(speeds, folder):
-    """Add a finished run's steps per second to speeds ({(env id, CPU model): [sps, ...]}): the
-    last sps of its progress.csv, which counts from its start, evaluations included."""
+    """Add a finished run's start time and steps per second to speeds ({(env id, CPU model):
+    [(unix time, sps), ...]}): the last sps of its progress.csv, which counts from its start,
+    evaluations included."""
     try:
         run = load_run(str(folder))
     except RunError:
         return
     if isinstance(run.provenance, dict) and refusal(run, allow_dirty=True) is None:
         speeds.setdefault((run.env_id, run.provenance.get("cpu")), []).append(
-            run.progress["sps"][-1]
+            (run.unix_time, run.progress["sps"][-1])
         )
 
 
@@ -502,20 +504,22 @@ def finished_speeds(out):
 
 
 def expected_seconds(run, speeds):
-    """How long the run will take, at the speed of the slowest finished run of the same env id
-    on this machine's CPU model; with none, of any env id on this CPU (one CPU can be slower
-    than another by more than one task is slower than another), then of the same env id on any
-    CPU, then of any run; None with no finished run to go by."""
+    """How long the run will take, at the speed of the slowest of the RECENT latest finished runs
+    of the same env id on this machine's CPU model; with none, of any env id on this CPU (one CPU
+    can be slower than another by more than one task is slower than another), then of the same
+    env id on any CPU, then of any run; None with no finished run to go by."""
     here = cpu_model()
     for same_env, same_cpu in [(True, True), (False, True), (True, False), (False, False)]:
-        pool = [
-            sps
+        pool = sorted(
+            speed
             for (env_id, cpu), values in speeds.items()
             if (env_id == run.env_id or not same_env) and (cpu == here or not same_cpu)
-            for sps in values
-        ]
+            for speed in values
+        )
         if pool:
-            return run.total_timesteps / min(pool)
+            # The latest runs, not all: a run slowed once by a load that has since gone (a test
+            # suite beside it) would otherwise hold every later estimate back.
+            return run.total_timesteps / min(sps for _, sps in pool[-RECENT:])
     return None
 
 

@@ -198,6 +198,22 @@ def test_expected_seconds_from_the_slowest_finished_run_of_the_task(tmp_path):
     assert sweep.expected_seconds(pendulum, sweep.finished_speeds(out)) == 50
 
 
+def test_expected_seconds_goes_by_the_latest_finished_runs_only(tmp_path):
+    hopper = sweep.Run("ddpg_uniform", "Hopper-v5", 1, 3000, ())
+    finished_run(tmp_path, "a", "Hopper-v5", sps=10)  # slowed once, by a load since gone
+    finished_run(tmp_path, "e", "Hopper-v5", sps=60)  # started after the ones below
+    finished_run(tmp_path, "b", "Hopper-v5", sps=100)
+    finished_run(tmp_path, "c", "Hopper-v5", sps=75)
+    assert sweep.RECENT == 3
+    # the latest three are b, c and e (a run's unix time is its letter's code): 3000 steps at 60
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(tmp_path)) == 50
+    finished_run(tmp_path, "f", "Hopper-v5", sps=100)
+    finished_run(tmp_path, "g", "Hopper-v5", sps=100)
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(tmp_path)) == 50  # e f g: 60
+    finished_run(tmp_path, "h", "Hopper-v5", sps=100)
+    assert sweep.expected_seconds(hopper, sweep.finished_speeds(tmp_path)) == 30  # f g h: 100
+
+
 def test_expected_seconds_prefers_the_runs_on_this_cpu(monkeypatch, tmp_path):
     monkeypatch.setattr(sweep, "cpu_model", lambda: "This CPU")
     hopper = sweep.Run("ddpg_uniform", "Hopper-v5", 1, 3000, ())
