@@ -3,7 +3,6 @@
     python -m benchmarks.bench_sps            # about 15 minutes on 2 cores
     python -m benchmarks.bench_sps --quick    # one round, shorter runs
     python -m benchmarks.bench_sps --baseline HEAD~1   # also the scripts as at a revision
-    python -m benchmarks.bench_sps --paired   # PER / uniform from runs side by side instead
 
 Three measurements, all in this one run, so that their ratios share the machine's state:
 
@@ -22,14 +21,6 @@ Three measurements, all in this one run, so that their ratios share the machine'
 
 The floor and the full-buffer timings import the scripts' own Actor, QNetwork and ReplayBuffer:
 they are what is timed, not borrowed helpers.
-
-With --paired, PER / uniform comes from runs made at the same time instead: each round runs
-uniform beside each PER script, each on a CPU of its own (the CPUs swapped from round to round),
-and the ratio of a pair is taken between two runs that saw the same machine second by second. On
-a shared machine whose speed drifts by tens of percent within minutes, runs made in turn differ
-by the drift as much as by the scripts; runs side by side share it. (Two runs at once also
-contend for the shared cache and the memory bus, which slows both; the ratio is of two runs so
-slowed.) The floor and the full-buffer projection are not measured in this mode.
 
 With --baseline REV, the three scripts (and sumtree.py) as they were at git revision REV run in
 every round too, in the same rotation, so that a change's cost is measured in the same run as the
@@ -90,38 +81,15 @@ def at_revision(rev, names):
         tarfile.open(fileobj=f).extractall(BASELINE_DIR, filter="data")
 
 
-def start_script(script, flags, learning_starts, steps, threads, cpu=None):
-    """Start one run of the script (on one CPU, if given): (the process, its runs folder)."""
-    runs_dir = tempfile.TemporaryDirectory()
-    command = [sys.executable, script_file(script), "--env-id", ENV_ID]
-    command += ["--total-timesteps", str(learning_starts + steps), "--runs-dir", runs_dir.name]
-    command += ["--learning-starts", str(learning_starts), "--eval-every", "10000000"]
-    command += ["--eval-episodes", "1", "--threads", str(threads)] + flags
-    pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
-    out = subprocess.DEVNULL
-    return subprocess.Popen(command, stdout=out, stderr=out, preexec_fn=pin), runs_dir
-
-
-def finish_script(started, learning_starts):
-    """Wait for a run from start_script: its steady-state SPS."""
-    proc, runs_dir = started
-    with runs_dir:
-        if proc.wait():
-            raise subprocess.CalledProcessError(proc.returncode, proc.args)
-        (progress,) = glob.glob(os.path.join(runs_dir.name, "*", "progress.csv"))
-        return steady_sps(progress, learning_starts + 200)  # skip the first updates' warm-up
-
-
 def run_script(script, flags, learning_starts, steps, threads):
-    started = start_script(script, flags, learning_starts, steps, threads)
-    return finish_script(started, learning_starts)
-
-
-def run_pair(scripts, flags, learning_starts, steps, cpus):
-    """Two scripts at once, each on its own CPU (one thread each): their SPS. They share the
-    machine's state second by second, which a ratio of runs minutes apart does not."""
-    started = [start_script(s, flags, learning_starts, steps, 1, c) for s, c in zip(scripts, cpus)]
-    return [finish_script(one, learning_starts) for one in started]
+    with tempfile.TemporaryDirectory() as runs_dir:
+        command = [sys.executable, script_file(script), "--env-id", ENV_ID]
+        command += ["--total-timesteps", str(learning_starts + steps), "--runs-dir", runs_dir]
+        command += ["--learning-starts", str(learning_starts), "--eval-every", "10000000"]
+        command += ["--eval-episodes", "1", "--threads", str(threads)] + flags
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        (progress,) = glob.glob(os.path.join(runs_dir, "*", "progress.csv"))
+        return steady_sps(progress, learning_starts + 200)  # skip the first updates' warm-up
 
 
 def floor_step_time(batch_size, threads, steps=1000):
@@ -191,30 +159,6 @@ def replay_step_time(script, buffer_size, batch_size, steps=2000):
     return (time.perf_counter() - start) / steps
 
 
-def paired(name, flags, rounds, steps, learning_starts, cpus):
-    """--paired: each round runs uniform beside each PER script, one CPU each, the CPUs swapped
-    from round to round; PER / uniform is the median of the pairs' ratios."""
-    print(
-        f"\n{name}: {rounds} rounds of {steps} steps after {learning_starts}, in pairs on CPUs {cpus}"
-    )
-    header = "script", "PER/uniform", "ratio of each round", "uniform's SPS in each round"
-    print("  {:<24}{:>12}   {:<40}{}".format(*header))
-    for script in SCRIPTS[1:]:
-        ratios, uniform = [], []
-        for r in range(rounds):
-            order = cpus if r % 2 == 0 else cpus[::-1]
-            u, p = run_pair(["ddpg_uniform", script], flags, learning_starts, steps, order)
-            ratios.append(p / u)
-            uniform.append(u)
-        each = " ".join(f"{value:.3f}" for value in ratios)
-        drift = " ".join(f"{value:.1f}" for value in uniform)
-        print(f"  {script:<24}{statistics.median(ratios):12.3f}   {each:<40}{drift}")
-        print(
-            f"  {script} / uniform: {statistics.median(ratios):.3f} (median of the pairs);"
-            f" bar >= {BARS[name]}: {'PASS' if statistics.median(ratios) >= BARS[name] else 'FAIL'}"
-        )
-
-
 def main():
     cli.PROG = "benchmarks.bench_sps"
     parser = cli.Parser(description=__doc__.splitlines()[0])
@@ -227,15 +171,7 @@ def main():
         choices=["defaults", "large"],
         help="one configuration only: the defaults, or buffer 1e6 / batch 256",
     )
-    parser.add_argument(
-        "--paired",
-        action="store_true",
-        help="run uniform and each PER script at the same time, one CPU each, instead of in turn",
-    )
     args = parser.parse_args()
-    cpus = sorted(os.sched_getaffinity(0))[:2]
-    if args.paired and (args.baseline or args.threads != 1 or len(cpus) < 2):
-        cli.fail("--paired needs 2 CPUs and one thread a run, and takes no --baseline")
     scripts = list(SCRIPTS)
     if args.baseline:
         at_revision(args.baseline, [f"{script}.py" for script in SCRIPTS] + ["sumtree.py"])
@@ -256,9 +192,6 @@ def main():
     print(f"provenance: {json.dumps(provenance.record(SCRIPTS))}")
     print(f"{ENV_ID}, torch {torch.__version__}, {args.threads} thread(s), {os.cpu_count()} CPUs")
     for name, (flags, buffer_size, batch_size) in configs.items():
-        if args.paired:
-            paired(name, flags, rounds, steps, learning_starts, cpus)
-            continue
         sps = {script: [] for script in scripts}
         for r in range(rounds):
             # Alternate, so that drift in the machine hits all scripts alike, and rotate, so
