@@ -22,7 +22,11 @@ The window opens at the 201st `sample` call and closes at the end of the last ti
 start-up, the first updates (where numba compiles the priority structures) and the final
 evaluation are left out. The scripts alternate, round after round, in a rotating order, as in
 bench_sps. Each cell is the median over the rounds, in microseconds a step, and PER's excess over
-uniform's.
+uniform's. A shared machine's speed drifts between runs by more than PER costs, and the drift shows
+in the sections that do the same work in all three scripts (the environment, the backward passes,
+Adam's steps): their time in the PER run over their time in the uniform run of the same round.
+Dividing it out of that round's PER / uniform gives the ratio with the drift taken out, on the
+assumption that the drift slows every section alike.
 """
 
 import argparse
@@ -123,6 +127,16 @@ def run_child(script, steps):
     return json.loads(proc.stdout.splitlines()[-1])
 
 
+def same_work(sections):
+    """Microseconds of the calls that do the same work in all three scripts: the environment,
+    the backward passes, Adam's steps. Their ratio between two runs is the machine's drift."""
+    return sum(sections[name] for name in LIBRARIES)
+
+
+def fmt(values):
+    return " ".join(f"{value:.3f}" for value in values)
+
+
 def main():
     cli.PROG = "benchmarks.step_sections"
     parser = cli.Parser(description=__doc__.splitlines()[0])
@@ -156,10 +170,13 @@ def main():
         print(line)
     print()
     for script in SCRIPTS[1:]:
-        ratio = statistics.median(
-            u["step"] / p["step"] for p, u in zip(found[script], found["ddpg_uniform"])
-        )
+        pairs = list(zip(found[script], found["ddpg_uniform"]))
+        ratio = statistics.median(u["step"] / p["step"] for p, u in pairs)
+        drift = [same_work(p) / same_work(u) for p, u in pairs]
+        corrected = statistics.median(u["step"] / p["step"] * d for (p, u), d in zip(pairs, drift))
         print(f"{script} / uniform, steps per second in the window: {ratio:.3f}")
+        print(f"  the same work, PER's time / uniform's, each round: {fmt(drift)}")
+        print(f"  steps per second with that drift taken out: {corrected:.3f}")
     for script in SCRIPTS:
         steps = " ".join(f"{r['step']:.0f}" for r in found[script])
         print(f"{script}, microseconds a step in each round: {steps}")
