@@ -40,6 +40,8 @@ STUDIES = [
                "--env-ids", "HalfCheetah-v5"]),
     ("sensitivity", ["sensitivity", "sweep/paper", "sweep/sensitivity", "--out", "{out}",
                      "--seeds", "1-5"]),
+    ("ten_seeds", ["analyze", "sweep/paper", "sweep/seeds_6-10", "--env-ids", "Hopper-v5",
+                   "Walker2d-v5", "--out", "{out}"]),
     ("replication", ["analyze", "sweep/replication", "--out", "{out}"]),
     ("replication", ["sensitivity", "sweep/paper", "sweep/sensitivity", "sweep/replication",
                      "--out", "{out}/seeds_1-10", "--seeds", "1-10"]),
