@@ -284,8 +284,9 @@ def machine_values(run):
 
 def machine_differences(pools):
     """One line naming the pooled runs that ran with different package versions or CPU
-    models (not a reason to refuse them), or None if none did."""
-    found = []
+    models (not a reason to refuse them), or None if none did. The (task, variant) pools that
+    differ in the same way share one clause."""
+    found = {}  # what differs: the pools it differs in
     for env_id, runs_by_script in pools.items():
         for script, runs in runs_by_script.items():
             values = [machine_values(run) for run in runs]
@@ -296,10 +297,15 @@ def machine_differences(pools):
             differing = {key: vs for key, vs in differing.items() if len(vs) > 1}
             if differing:
                 what = "; ".join(f"{key} {', '.join(vs)}" for key, vs in differing.items())
-                found.append(f"{env_id} {VARIANTS.get(script, script)} ({what})")
+                found.setdefault(what, []).append(f"{env_id} {VARIANTS.get(script, script)}")
     if not found:
         return None
-    return "Pooled runs that ran on different package versions or CPUs: " + "; ".join(found) + "."
+    every = sum(len(runs_by_script) for runs_by_script in pools.values())
+    clauses = [
+        f"{'Every task and variant' if len(names) == every else ' / '.join(names)}: {what}."
+        for what, names in found.items()
+    ]
+    return "Pooled runs that ran on different package versions or CPUs. " + " ".join(clauses)
 
 
 def flag_differences(pools):

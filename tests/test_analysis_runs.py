@@ -312,9 +312,19 @@ def test_pooled_runs_on_other_package_versions_or_cpus_get_one_line(tmp_path):
     pools, refused = run_folders.pool_runs([root])
     assert refused == []
     markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
-    line = "Pooled runs that ran on different package versions or CPUs: "
-    line += f"{ENV} PER, rank-based (torch 2.12.0, 2.13.0)."
+    line = "Pooled runs that ran on different package versions or CPUs. "
+    line += "Every task and variant: torch 2.12.0, 2.13.0."
     assert markdown.splitlines().count(line) == 1
+    for seed, cpu in [(1, "Xeon"), (2, "EPYC")]:  # uniform's differ otherwise: a clause each
+        run = make_run(root, "ddpg_uniform", seed, RANK, random_steps=0)
+        with open(os.path.join(run, "config.json")) as f:
+            provenance = json.load(f)["provenance"]
+        edit_config(run, provenance=provenance | {"versions": {"torch": "2.13.0"}, "cpu": cpu})
+    pools, refused = run_folders.pool_runs([root])
+    markdown = analyze.results_markdown(measures.in_order(pools), refused, "cmd", 100, 0)
+    line = "Pooled runs that ran on different package versions or CPUs. "
+    line += f"{ENV} uniform: cpu EPYC, Xeon. {ENV} PER, rank-based: torch 2.12.0, 2.13.0."
+    assert markdown.splitlines().count(line) == 1, markdown
     legacy = str(tmp_path / "legacy")
     old_runs(legacy)  # the committed runs record neither: nothing to say
     pools, refused = run_folders.pool_runs([legacy])
