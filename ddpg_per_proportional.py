@@ -109,6 +109,11 @@ def bad_input(message):
     sys.exit(2)
 
 
+def note(message):
+    """One line on stderr for a run that goes on: a setting that is allowed but easy to miss."""
+    print(f"{os.path.basename(sys.argv[0])}: note: {message}", file=sys.stderr)
+
+
 def cpus():
     """How many CPUs this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -171,7 +176,7 @@ def parse_args(argv=None) -> Args:
             f"--threads must lie in [1, {cpus()}], the CPUs this process may use",
         ),
         # PER-BEGIN: the ranges of the prioritization hyperparameters
-        (0 <= args.alpha < float("inf"), "--alpha must be finite and >= 0"),
+        (0 <= args.alpha < math.inf, "--alpha must be finite and >= 0"),
         (0 <= args.beta0 <= 1, "--beta0 must lie in [0, 1]"),
         (0 < args.eps < math.inf, "--eps must be finite and > 0"),
         (
@@ -384,7 +389,7 @@ class ReplayBuffer:
             self.evicted[int(self.replays[self.pos])] += 1
         self.replays[self.pos], self.stored_at[self.pos] = 0, self.n_added
         self.n_added += 1
-        # PER-BEGIN: a new transition gets the largest priority, so it is replayed soon and gets a real one
+        # PER-BEGIN: a new transition gets the largest priority, so it is replayed soon and rescored
         self.priorities.update(self.pos, self.max_priority**self.alpha)
         # PER-END
         self.pos = (self.pos + 1) % self.buffer_size
@@ -551,6 +556,8 @@ if __name__ == "__main__":
     obs_dim, action_dim = check_env(args)
     check_memory(args, obs_dim, action_dim)
     run_dir = make_run_dir(args)  # everything above checks the run before this writes anything
+    if args.learning_starts > args.total_timesteps:  # allowed (a quick trial), but not silently
+        note("--learning-starts > --total-timesteps: this run makes no update")
     stop_on_signals(run_dir)
 
     torch.manual_seed(args.seed)

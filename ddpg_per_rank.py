@@ -108,6 +108,11 @@ def bad_input(message):
     sys.exit(2)
 
 
+def note(message):
+    """One line on stderr for a run that goes on: a setting that is allowed but easy to miss."""
+    print(f"{os.path.basename(sys.argv[0])}: note: {message}", file=sys.stderr)
+
+
 def cpus():
     """How many CPUs this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -159,7 +164,7 @@ def parse_args(argv=None) -> Args:
             f"--threads must lie in [1, {cpus()}], the CPUs this process may use",
         ),
         # PER-BEGIN: the ranges of the prioritization hyperparameters
-        (0 <= args.alpha < float("inf"), "--alpha must be finite and >= 0"),
+        (0 <= args.alpha < math.inf, "--alpha must be finite and >= 0"),
         (0 <= args.beta0 <= 1, "--beta0 must lie in [0, 1]"),
         (  # the weight of the last rank, buffer_size^-alpha, must stay a normal float64
             1 <= args.buffer_size < 2**63
@@ -534,6 +539,8 @@ if __name__ == "__main__":
     obs_dim, action_dim = check_env(args)
     check_memory(args, obs_dim, action_dim)
     run_dir = make_run_dir(args)  # everything above checks the run before this writes anything
+    if args.learning_starts > args.total_timesteps:  # allowed (a quick trial), but not silently
+        note("--learning-starts > --total-timesteps: this run makes no update")
     stop_on_signals(run_dir)
 
     torch.manual_seed(args.seed)

@@ -92,6 +92,11 @@ def bad_input(message):
     sys.exit(2)
 
 
+def note(message):
+    """One line on stderr for a run that goes on: a setting that is allowed but easy to miss."""
+    print(f"{os.path.basename(sys.argv[0])}: note: {message}", file=sys.stderr)
+
+
 def cpus():
     """How many CPUs this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
@@ -489,6 +494,8 @@ if __name__ == "__main__":
     obs_dim, action_dim = check_env(args)
     check_memory(args, obs_dim, action_dim)
     run_dir = make_run_dir(args)  # everything above checks the run before this writes anything
+    if args.learning_starts > args.total_timesteps:  # allowed (a quick trial), but not silently
+        note("--learning-starts > --total-timesteps: this run makes no update")
     stop_on_signals(run_dir)
 
     torch.manual_seed(args.seed)

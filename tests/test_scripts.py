@@ -597,6 +597,21 @@ def test_rank_alpha_bound_is_where_the_last_rank_weight_stops(buffer_size, capsy
     assert "--alpha" in capsys.readouterr().err
 
 
+def test_a_run_too_short_to_learn_says_so(tmp_path):
+    """--learning-starts past --total-timesteps is allowed (a quick trial of the loop), but the
+    run that never updates says so, in one line; at --learning-starts equal to it, one update."""
+    flags = "--env-id Pendulum-v1 --total-timesteps 40 --eval-every 1000 --eval-episodes 1"
+    jobs = {
+        (script, starts): (script, [*flags.split(), "--learning-starts", starts], tmp_path / str(k))
+        for k, (script, starts) in enumerate((s, n) for s in SCRIPTS for n in ("41", "40"))
+    }
+    note = "note: --learning-starts > --total-timesteps: this run makes no update"
+    for (script, starts), run in run_scripts_forked(jobs).items():
+        assert run.returncode == 0, run.describe()
+        notes = [line for line in run.stderr.splitlines() if ": note: " in line]
+        assert notes == ([f"{script}.py: {note}"] if starts == "41" else []), run.describe()
+
+
 # --------------------------------------------------------------------------- end to end
 
 E2E_COMMON = (
