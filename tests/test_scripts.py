@@ -602,8 +602,13 @@ def test_a_run_too_short_to_learn_says_so(tmp_path):
     run that never updates says so, in one line; at --learning-starts equal to it, one update."""
     flags = "--env-id Pendulum-v1 --total-timesteps 40 --eval-every 1000 --eval-episodes 1"
     jobs = {
-        (script, starts): (script, [*flags.split(), "--learning-starts", starts], tmp_path / str(k))
-        for k, (script, starts) in enumerate((s, n) for s in SCRIPTS for n in ("41", "40"))
+        (script, starts): (
+            script,
+            [*flags.split(), "--learning-starts", starts],
+            tmp_path / (script + starts),
+        )
+        for script in SCRIPTS
+        for starts in ("41", "40")
     }
     note = "note: --learning-starts > --total-timesteps: this run makes no update"
     for (script, starts), run in run_scripts_forked(jobs).items():
