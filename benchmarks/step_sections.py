@@ -133,10 +133,6 @@ def same_work(sections):
     return sum(sections[name] for name in LIBRARIES)
 
 
-def fmt(values):
-    return " ".join(f"{value:.3f}" for value in values)
-
-
 def main():
     cli.PROG = "benchmarks.step_sections"
     parser = cli.Parser(description=__doc__.splitlines()[0])
@@ -175,7 +171,8 @@ def main():
         drift = [same_work(p) / same_work(u) for p, u in pairs]
         corrected = statistics.median(u["step"] / p["step"] * d for (p, u), d in zip(pairs, drift))
         print(f"{script} / uniform, steps per second in the window: {ratio:.3f}")
-        print(f"  the same work, PER's time / uniform's, each round: {fmt(drift)}")
+        rounds = " ".join(f"{d:.3f}" for d in drift)
+        print(f"  the same work, PER's time / uniform's, each round: {rounds}")
         print(f"  steps per second with that drift taken out: {corrected:.3f}")
     for script in SCRIPTS:
         steps = " ".join(f"{r['step']:.0f}" for r in found[script])
