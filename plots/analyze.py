@@ -10,8 +10,8 @@ names (default: all):
   nominal: at 5 seeds it covers less), the final return, the area under the evaluation curve, the
   stability, the steps and episodes needed to reach the task's threshold (THRESHOLDS), the
   probability that each PER variant beats uniform (and is steadier), the paper's own measures
-  (its Table 1's maximum average return; PER's episodes to the threshold over uniform's), the
-  fraction of runs that had reached the threshold by quarters of the budget, and what each
+  (its Table 1's maximum average return; PER's episodes to the threshold over uniform's) beside
+  the numbers the paper reports and how many runs trained for as many episodes, the fraction of runs that had reached the threshold by quarters of the budget, and what each
   variant replayed (the replay diagnostics of progress.csv), then each run's own numbers; a
   warning first if a task's variants ran with different flags, or ran without provenance;
 - learning_curves.png: evaluation return against environment steps and against training
@@ -39,6 +39,7 @@ from plots.measures import (
     DIAGNOSTICS,
     END_DIAGNOSTICS,
     FINAL_EVALS,
+    PAPER,
     RUN_MAXIMA,
     THRESHOLDS,
     VARIANTS,
@@ -209,6 +210,31 @@ def paper_measures_table(pools, records, reps, seed):
             ]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def paper_numbers_table(pools, records):
+    """Beside each variant, what the paper reports for its kind of replay (uniform: DDPG's
+    numbers; either PER variant: PER-DDPG's): Table 1's maximum average return and the episode it
+    came at, how many of the runs trained for at least that many episodes, and the average return
+    of Sec. 3.2 (PER only)."""
+    lines = [
+        "| task | variant | the paper's max average return | at episode "
+        "| runs that trained that long | the paper's average return |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for env_id, runs_by_script in pools.items():
+        if env_id not in PAPER:
+            continue
+        for script in runs_by_script:
+            per = script != BASELINE
+            best, episode = PAPER[env_id]["per" if per else "ddpg"]
+            average = PAPER[env_id]["per_average"] if per else None
+            rows = records[env_id][script]
+            trained = sum(row["trained"] >= episode for row in rows)
+            cells = [env_id, VARIANTS.get(script, script), f"{best:,}", f"{episode:,}"]
+            cells += [f"{trained}/{len(rows)}", "n/a" if average is None else f"{average:,}"]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) if len(lines) > 2 else "None of these tasks is in the paper's Table 1."
 
 
 def reached_by(rows, steps):
@@ -444,6 +470,15 @@ def results_markdown(pools, refused, command, reps, seed, min_seeds=MIN_SEEDS):
             "uniform's do, an upper bound (≤); where both do, or fewer than half of either "
             "side's runs reached the threshold, it is the budget, not a result (n/a).",
             paper_measures_table(pools, records, reps, seed),
+            "## The paper's numbers",
+            "What the paper reports, for scale: beside uniform replay its DDPG's numbers, beside "
+            "either PER variant its PER-DDPG's (the paper's PER is rank-based). Max average "
+            "return, at episode: its Table 1, the largest average return over training and the "
+            "training episode it came at. Runs that trained that long: how many of these runs "
+            "finished at least that many training episodes (episodes in the run), so that the "
+            "max average return above spans as many episodes as the paper's. Average return: "
+            "what its Sec. 3.2 says PER reaches on Hopper and Walker2d.",
+            paper_numbers_table(pools, records),
             "## Reaching the threshold",
             "The fraction of runs whose evaluation return had reached the task's threshold, by a "
             "quarter, half, three quarters and all of the budget (in each task's heading above), "

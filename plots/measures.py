@@ -1,5 +1,5 @@
 """What a run scored, and how a number reads in a table: the variants' labels and order, the
-tasks' thresholds, the per-run measures (final return, AUC, drop below best, when a threshold
+tasks' thresholds, the paper's reported numbers, the per-run measures (final return, AUC, drop below best, when a threshold
 was first reached), and a cell `IQM [low, high]` with its interval."""
 
 import numpy as np
@@ -16,6 +16,16 @@ VARIANTS = {
 
 
 BASELINE = "ddpg_uniform"
+
+
+# What the paper reports for its three locomotion tasks: Table 1's maximum average return and, in
+# brackets there, the training episode it came at, for PER-DDPG ("per") and for DDPG ("ddpg");
+# and the average return Sec. 3.2 says PER reaches (None where it gives none).
+PAPER = {
+    "HalfCheetah-v5": {"per": (21000, 500), "ddpg": (7490, 600), "per_average": None},
+    "Hopper-v5": {"per": (4400, 1600), "ddpg": (2604, 965), "per_average": 2000},
+    "Walker2d-v5": {"per": (6900, 4200), "ddpg": (3626, 2125), "per_average": 800},
+}
 
 
 # The return a run must first reach, per task, for "steps / episodes to threshold", and why.

@@ -336,6 +336,19 @@ def test_paper_measures_on_known_runs(sweep):
     assert rank[2:] == ["1,000", "1,000", "10", "50 [50, 50]", proportional[6]]
 
 
+def test_the_papers_numbers_stand_beside_the_variant_they_compare_with(sweep, monkeypatch):
+    markdown = analyze.results_markdown(measures.in_order(pool_runs([sweep])[0]), [], "c", 200, 0)
+    heading = "## The paper's numbers"
+    assert "None of these tasks is in the paper's Table 1." in markdown.split(heading, 1)[1]
+    # Each run finishes 50 episodes: it trained as long as a maximum at episode 50, not at 51.
+    paper = {"per": (900, 51), "ddpg": (4500, 50), "per_average": 300}
+    monkeypatch.setitem(measures.PAPER, ENV, paper)
+    markdown = analyze.results_markdown(measures.in_order(pool_runs([sweep])[0]), [], "c", 200, 0)
+    assert table_row(markdown, heading, f"{ENV} | uniform")[2:] == ["4,500", "50", "3/3", "n/a"]
+    for variant in ("PER, proportional", "PER, rank-based"):
+        assert table_row(markdown, heading, f"{ENV} | {variant}")[2:] == ["900", "51", "0/3", "300"]
+
+
 def test_episode_ratio_interval_resamples_both_variants(tmp_path):
     root = str(tmp_path)
     for seed, returns in [(1, [0.0, 1000.0, 1000.0, 1000.0, 1000.0]), (2, [1000.0] * 5)]:
