@@ -20,7 +20,8 @@ BASELINE = "ddpg_uniform"
 
 # What the paper reports for its three locomotion tasks: Table 1's maximum average return and, in
 # brackets there, the training episode it came at, for PER-DDPG ("per") and for DDPG ("ddpg");
-# and the average return Sec. 3.2 says PER reaches (None where it gives none).
+# and the average return Sec. 3.2 says PER reaches (None where it gives none). Its HalfCheetah
+# episodes were 500 steps long for the first 500, then 2,000.
 PAPER = {
     "HalfCheetah-v5": {"per": (21000, 500), "ddpg": (7490, 600), "per_average": None},
     "Hopper-v5": {"per": (4400, 1600), "ddpg": (2604, 965), "per_average": 2000},
