@@ -11,9 +11,10 @@ names (default: all):
   stability, the steps and episodes needed to reach the task's threshold (THRESHOLDS), the
   probability that each PER variant beats uniform (and is steadier), the paper's own measures
   (its Table 1's maximum average return; PER's episodes to the threshold over uniform's) beside
-  the numbers the paper reports and how many runs trained for as many episodes, the fraction of runs that had reached the threshold by quarters of the budget, and what each
-  variant replayed (the replay diagnostics of progress.csv), then each run's own numbers; a
-  warning first if a task's variants ran with different flags, or ran without provenance;
+  the numbers the paper reports and how many runs trained for as many episodes, the fraction of
+  runs that had reached the threshold by quarters of the budget, and what each variant replayed
+  (the replay diagnostics of progress.csv), then each run's own numbers; a warning first if a
+  task's variants ran with different flags, or ran without provenance;
 - learning_curves.png: evaluation return against environment steps and against training
   episodes, one column per task (figures.py);
 - threshold_reached.png: the fraction of runs that had reached the threshold at each

@@ -1,6 +1,7 @@
 """What a run scored, and how a number reads in a table: the variants' labels and order, the
-tasks' thresholds, the paper's reported numbers, the per-run measures (final return, AUC, drop below best, when a threshold
-was first reached), and a cell `IQM [low, high]` with its interval."""
+tasks' thresholds, the paper's reported numbers, the per-run measures (final return, AUC, drop
+below best, when a threshold was first reached), and a cell `IQM [low, high]` with its
+interval."""
 
 import numpy as np
 
