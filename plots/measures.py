@@ -41,7 +41,7 @@ THRESHOLDS = {
         "96% of the maximum, about 9360: balanced for the whole episode (as in the learning check)",
     ),
     "Hopper-v5": (
-        2000,
+        PAPER["Hopper-v5"]["per_average"],
         "the paper's average for PER (Sec. 3.2); twice the ~1000 that standing still earns",
     ),
     "Walker2d-v5": (
