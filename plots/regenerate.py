@@ -42,6 +42,7 @@ STUDIES = [
                      "--seeds", "1-5"]),
     ("ten_seeds", ["analyze", "sweep/paper", "sweep/seeds_6-10", "--env-ids", "Hopper-v5",
                    "Walker2d-v5", "--out", "{out}"]),
+    ("walker2d_1m", ["analyze", "sweep/walker2d_1m", "--out", "{out}"]),
     ("replication", ["analyze", "sweep/replication", "--out", "{out}"]),
     ("replication", ["sensitivity", "sweep/paper", "sweep/sensitivity", "sweep/replication",
                      "--out", "{out}/seeds_1-10", "--seeds", "1-10"]),
