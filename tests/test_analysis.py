@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from plots import analyze, measures, per_sampling
+from plots import analyze, figures, measures, per_sampling
 from plots.estimators import (
     average_probability_of_improvement,
     iqm,
@@ -115,6 +115,22 @@ def test_bootstrap_curve_band_is_pointwise_and_reproducible():
     assert 1.0 <= low[1] < 2.0 < high[1] <= 3.0
     again = stratified_bootstrap_ci(pooled_iqm, [curves], reps=1000, seed=3)
     np.testing.assert_array_equal(low, again[1])
+
+
+@pytest.mark.parametrize("panels", [1, 2, 5])
+def test_a_figures_title_fits_its_width(panels):
+    # A one-panel figure is 5 inches wide: the threshold figure's title, about 150 characters,
+    # ran off both sides of it before it was wrapped.
+    fig = figures.plt.figure(figsize=(5 * panels, 4))
+    figures.suptitle(
+        fig,
+        "Runs that have reached the threshold (Kaplan-Meier: a run that never "
+        "does is censored at the budget); shaded: 95% percentile bootstrap CI",
+    )
+    box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
+    assert 0 <= box.x0 and box.x1 <= fig.bbox.width
+    assert (panels == 5) == ("\n" not in fig._suptitle.get_text())
+    figures.plt.close(fig)
 
 
 # ---------------------------------------------------------------- synthetic run folders
