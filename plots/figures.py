@@ -4,8 +4,6 @@ interquartile mean (IQM) across seeds (for the fraction reached: the mean of 0 a
 shading is its pointwise 95% percentile bootstrap confidence interval (nominal), the seeds
 resampled with replacement."""
 
-import textwrap
-
 import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
@@ -31,12 +29,6 @@ def save(fig, path, dpi=110):
     """The figure as a PNG, written whole or not at all (cli.written), then closed."""
     cli.written(path, lambda part: fig.savefig(part, dpi=dpi, format="png"))
     plt.close(fig)
-
-
-def suptitle(fig, text):
-    """The figure's title, wrapped to the figure's width (about 11 characters an inch at the
-    title's size), so that a figure of one panel shows all of it."""
-    fig.suptitle(textwrap.fill(text, width=int(fig.get_figwidth() * 11)))
 
 
 def color(script, labels):
@@ -95,7 +87,8 @@ def learning_curves(pools, thresholds, labels, path, reps, seed):
                 ax.axhline(thresholds[env_id], color="gray", ls="--", lw=1, label="threshold")
             ax.set(title=env_id, xlabel=xlabel, ylabel="evaluation return")
             ax.legend(fontsize=8)
-    suptitle(fig, "Evaluation return: IQM across seeds, shaded: 95% bootstrap CI")
+    # wrap: a figure of one panel is narrower than its title
+    fig.suptitle("Evaluation return: IQM across seeds, shaded: 95% bootstrap CI", wrap=True)
     fig.tight_layout()
     save(fig, path)
 
@@ -116,10 +109,10 @@ def threshold_reached(curves, labels, path, reps, seed):
             ylim=(-0.03, 1.03),
         )
         ax.legend(fontsize=8)
-    suptitle(
-        fig,
+    fig.suptitle(
         "Runs that have reached the threshold (Kaplan-Meier: a run that never does is censored "
         "at the budget); shaded: 95% percentile bootstrap CI (nominal)",
+        wrap=True,
     )
     fig.tight_layout()
     save(fig, path)

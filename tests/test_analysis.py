@@ -117,20 +117,24 @@ def test_bootstrap_curve_band_is_pointwise_and_reproducible():
     np.testing.assert_array_equal(low, again[1])
 
 
-@pytest.mark.parametrize("panels", [1, 2, 5])
-def test_a_figures_title_fits_its_width(panels):
-    # A one-panel figure is 5 inches wide: the threshold figure's title, about 150 characters,
-    # ran off both sides of it before it was wrapped.
-    fig = figures.plt.figure(figsize=(5 * panels, 4))
-    figures.suptitle(
-        fig,
-        "Runs that have reached the threshold (Kaplan-Meier: a run that never "
-        "does is censored at the budget); shaded: 95% percentile bootstrap CI",
-    )
-    box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
-    assert 0 <= box.x0 and box.x1 <= fig.bbox.width
-    assert (panels == 5) == ("\n" not in fig._suptitle.get_text())
-    figures.plt.close(fig)
+@pytest.mark.parametrize("tasks", [1, 2, 5])
+def test_a_figures_title_fits_its_width(tasks, monkeypatch, tmp_path):
+    # A figure of one task is 5 inches wide: the titles of both figures ran off both sides of it.
+    saved = []
+    monkeypatch.setattr(figures, "save", lambda fig, path: saved.append(fig))
+    steps, curves = np.array([0.0, 1.0, 2.0]), np.array([[0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    env_ids = [f"Task{i}-v0" for i in range(tasks)]
+    reached = {env_id: (1, {"ddpg_uniform": (steps, curves)}) for env_id in env_ids}
+    figures.threshold_reached(reached, measures.VARIANTS, tmp_path / "t.png", 50, 0)
+    pools = {env_id: {"ddpg_uniform": ["run 1", "run 2"]} for env_id in env_ids}
+    monkeypatch.setattr(figures, "episode_curves", lambda runs: (steps, curves))
+    monkeypatch.setattr(figures, "step_curves", lambda runs: (steps, curves))
+    figures.learning_curves(pools, {}, measures.VARIANTS, tmp_path / "l.png", 50, 0)
+    assert len(saved) == 2
+    for fig in saved:
+        box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
+        assert 0 <= box.x0 and box.x1 <= fig.bbox.width
+        figures.plt.close(fig)
 
 
 # ---------------------------------------------------------------- synthetic run folders
